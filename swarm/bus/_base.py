@@ -1,0 +1,52 @@
+"""The interface both buses implement, and Zenoh's key-expression matching rules."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+Handler = Callable[[str, bytes], None]
+"""Called on the event loop with (key, payload) for every sample received."""
+
+LivelinessHandler = Callable[[str, bool], None]
+"""Called on the event loop with (key, alive) when a liveliness token appears or goes."""
+
+
+class Subscription(Protocol):
+    def close(self) -> None: ...
+
+
+class Token(Protocol):
+    def close(self) -> None: ...
+
+
+class Bus(Protocol):
+    """Publish/subscribe with liveliness; every call is non-blocking."""
+
+    def put(self, key: str, payload: bytes) -> None: ...
+
+    def subscribe(self, keyexpr: str, handler: Handler) -> Subscription: ...
+
+    def declare_token(self, key: str) -> Token: ...
+
+    def watch_liveliness(self, keyexpr: str, handler: LivelinessHandler) -> Subscription: ...
+
+    async def close(self) -> None: ...
+
+
+def key_matches(keyexpr: str, key: str) -> bool:
+    """Whether a concrete key matches a key expression (`*` one chunk, `**` any number)."""
+    return _match(keyexpr.split("/"), key.split("/"))
+
+
+def _match(pattern: list[str], chunks: list[str]) -> bool:
+    if not pattern:
+        return not chunks
+    head = pattern[0]
+    if head == "**":
+        return any(_match(pattern[1:], chunks[i:]) for i in range(len(chunks) + 1))
+    if not chunks:
+        return False
+    if head == "*" or head == chunks[0]:
+        return _match(pattern[1:], chunks[1:])
+    return False

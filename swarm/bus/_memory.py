@@ -1,0 +1,123 @@
+"""An in-process bus for unit tests: same interface and delivery semantics as `ZenohBus`.
+
+Delivery is deferred with `call_soon`, as samples from Zenoh arrive on a later loop turn;
+several `MemoryBus` objects on one `MemoryHub` behave like processes on one router.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass, field
+
+from swarm.bus._base import Handler, LivelinessHandler, key_matches
+
+
+@dataclass
+class _Sub:
+    keyexpr: str
+    handler: Handler
+    hub: MemoryHub
+    open: bool = True
+
+    def close(self) -> None:
+        self.open = False
+        if self in self.hub.subs:
+            self.hub.subs.remove(self)
+
+
+@dataclass
+class _LiveSub:
+    keyexpr: str
+    handler: LivelinessHandler
+    hub: MemoryHub
+    open: bool = True
+
+    def close(self) -> None:
+        self.open = False
+        if self in self.hub.live_subs:
+            self.hub.live_subs.remove(self)
+
+
+@dataclass
+class _Token:
+    key: str
+    hub: MemoryHub
+    open: bool = True
+
+    def close(self) -> None:
+        if self.open:
+            self.open = False
+            self.hub.tokens.remove(self)
+            self.hub.notify_liveliness(self.key, False)
+
+
+@dataclass
+class MemoryHub:
+    """What several in-memory buses share, like a router."""
+
+    subs: list[_Sub] = field(default_factory=list)
+    live_subs: list[_LiveSub] = field(default_factory=list)
+    tokens: list[_Token] = field(default_factory=list)
+    published: int = 0
+
+    def deliver(self, key: str, payload: bytes) -> None:
+        self.published += 1
+        loop = asyncio.get_running_loop()
+        for sub in list(self.subs):
+            if key_matches(sub.keyexpr, key):
+                loop.call_soon(_deliver_if_open, sub, key, payload)
+
+    def notify_liveliness(self, key: str, alive: bool) -> None:
+        loop = asyncio.get_running_loop()
+        for sub in list(self.live_subs):
+            if key_matches(sub.keyexpr, key):
+                loop.call_soon(_notify_if_open, sub, key, alive)
+
+
+def _deliver_if_open(sub: _Sub, key: str, payload: bytes) -> None:
+    if sub.open:
+        sub.handler(key, payload)
+
+
+def _notify_if_open(sub: _LiveSub, key: str, alive: bool) -> None:
+    if sub.open:
+        sub.handler(key, alive)
+
+
+class MemoryBus:
+    """A bus whose messages stay in this process; share a hub to connect several."""
+
+    def __init__(self, hub: MemoryHub | None = None) -> None:
+        self.hub = hub if hub is not None else MemoryHub()
+        self._own: list[_Sub | _LiveSub | _Token] = []
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.hub.deliver(key, payload)
+
+    def subscribe(self, keyexpr: str, handler: Handler) -> _Sub:
+        sub = _Sub(keyexpr, handler, self.hub)
+        self.hub.subs.append(sub)
+        self._own.append(sub)
+        return sub
+
+    def declare_token(self, key: str) -> _Token:
+        token = _Token(key, self.hub)
+        self.hub.tokens.append(token)
+        self._own.append(token)
+        self.hub.notify_liveliness(key, True)
+        return token
+
+    def watch_liveliness(self, keyexpr: str, handler: LivelinessHandler) -> _LiveSub:
+        sub = _LiveSub(keyexpr, handler, self.hub)
+        self.hub.live_subs.append(sub)
+        self._own.append(sub)
+        loop = asyncio.get_running_loop()
+        for token in self.hub.tokens:  # history, as Zenoh's liveliness subscriber gives
+            if key_matches(keyexpr, token.key):
+                loop.call_soon(_notify_if_open, sub, token.key, True)
+        return sub
+
+    async def close(self) -> None:
+        for item in reversed(self._own):
+            item.close()
+        self._own.clear()

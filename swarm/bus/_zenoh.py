@@ -1,0 +1,151 @@
+"""The Zenoh adapter: sessions, publish/subscribe and liveliness, handed to asyncio.
+
+zenoh-python has no asyncio API and runs each callback subscriber on its own thread. The
+callbacks here do only one thing: append to a deque and, if the loop is not already due to
+drain it, wake the loop once. That coalescing keeps the hand-off cheap at high rates, and
+every handler then runs on the loop thread, where an exception is caught and counted
+instead of vanishing inside Zenoh's thread.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from swarm.bus._base import Handler, LivelinessHandler
+from swarm.bus._profiles import BusProfile
+
+log = logging.getLogger(__name__)
+
+
+def _config(profile: BusProfile) -> zenoh.Config:
+    conf = (
+        zenoh.Config.from_file(str(profile.config_file))
+        if profile.config_file is not None
+        else zenoh.Config()
+    )
+    for key, value in profile.json5_items():
+        conf.insert_json5(key, value)
+    return conf
+
+
+class _Inbox:
+    """Thread-to-loop hand-off shared by every subscription of one bus."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._queue: deque[tuple[Callable[..., None], tuple[Any, ...]]] = deque()
+        self._lock = threading.Lock()
+        self._wake_pending = False
+        self.handler_errors = 0
+
+    def push(self, fn: Callable[..., None], *args: Any) -> None:
+        self._queue.append((fn, args))
+        with self._lock:
+            if self._wake_pending:
+                return
+            self._wake_pending = True
+        try:
+            self._loop.call_soon_threadsafe(self._drain)
+        except RuntimeError:  # the loop closed while Zenoh still had samples in flight
+            pass
+
+    def _drain(self) -> None:
+        with self._lock:
+            self._wake_pending = False
+        while self._queue:
+            fn, args = self._queue.popleft()
+            try:
+                fn(*args)
+            except Exception:
+                self.handler_errors += 1
+                log.exception("bus handler failed")
+
+
+class _ZSub:
+    def __init__(self, sub: Any) -> None:
+        self._sub = sub
+
+    def close(self) -> None:
+        if self._sub is not None:
+            self._sub.undeclare()
+            self._sub = None
+
+
+class ZenohBus:
+    """A Zenoh session whose handlers run on the asyncio loop that opened it."""
+
+    def __init__(self, session: Any, loop: asyncio.AbstractEventLoop) -> None:
+        self.session = session
+        self._inbox = _Inbox(loop)
+        self._publishers: dict[str, Any] = {}
+        self._closeables: list[_ZSub] = []
+
+    @property
+    def handler_errors(self) -> int:
+        return self._inbox.handler_errors
+
+    def put(self, key: str, payload: bytes) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(key, express=True)
+            self._publishers[key] = pub
+        pub.put(payload)
+
+    def subscribe(self, keyexpr: str, handler: Handler) -> _ZSub:
+        inbox = self._inbox
+
+        def on_sample(sample: Any) -> None:
+            inbox.push(handler, str(sample.key_expr), sample.payload.to_bytes())
+
+        sub = _ZSub(self.session.declare_subscriber(keyexpr, on_sample))
+        self._closeables.append(sub)
+        return sub
+
+    def declare_token(self, key: str) -> _ZSub:
+        token = _ZSub(self.session.liveliness().declare_token(key))
+        self._closeables.append(token)
+        return token
+
+    def watch_liveliness(self, keyexpr: str, handler: LivelinessHandler) -> _ZSub:
+        inbox = self._inbox
+        put_kind = zenoh.SampleKind.PUT
+
+        def on_change(sample: Any) -> None:
+            inbox.push(handler, str(sample.key_expr), sample.kind == put_kind)
+
+        sub = _ZSub(self.session.liveliness().declare_subscriber(keyexpr, on_change, history=True))
+        self._closeables.append(sub)
+        return sub
+
+    async def close(self) -> None:
+        for item in reversed(self._closeables):
+            item.close()
+        self._closeables.clear()
+        for pub in self._publishers.values():
+            pub.undeclare()
+        self._publishers.clear()
+        # Closing flushes the transport; keep it off the loop so other tasks keep running.
+        await asyncio.get_running_loop().run_in_executor(None, self.session.close)
+
+
+async def open_bus(profile: BusProfile) -> ZenohBus:
+    """Open a session for this profile without blocking the loop while it connects."""
+    loop = asyncio.get_running_loop()
+    session = await loop.run_in_executor(None, zenoh.open, _config(profile))
+    return ZenohBus(session, loop)
+
+
+def run_router(profile: BusProfile, stop: threading.Event) -> None:
+    """Run a Zenoh router in this process until `stop` is set (blocking)."""
+    session = zenoh.open(_config(profile))
+    try:
+        stop.wait()
+    finally:
+        session.close()

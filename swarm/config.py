@@ -1,0 +1,262 @@
+"""The swarm file (TOML): robots, communication graph, gains, rates, limits and timeouts.
+
+`load_config(path)` returns a validated, immutable `SwarmConfig` or raises `ConfigError`
+whose message names every offending field and the reason, for example
+`graph.informed: robot 'tb3_9' is not in [[robots]]`. See docs/config.md for the format.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from functools import cached_property
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from swarm import graph
+from swarm.geometry import BURGER, DiffDriveLimits, FloatArray
+from swarm.protocol import NAME_PATTERN
+
+
+class ConfigError(ValueError):
+    """An invalid swarm file; one line per problem, each naming the field."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+Name = Annotated[str, Field(pattern=NAME_PATTERN)]
+Positive = Annotated[float, Field(gt=0)]
+
+
+class Robot(_Section):
+    name: Name
+    rigid_body_id: Annotated[int, Field(ge=0)] | None = None
+    driver: Annotated[str, Field(min_length=1)] = "sim"
+    driver_options: dict[str, Any] = Field(default_factory=dict)
+
+
+class RandomGraph(_Section):
+    """The report's generator: each possible edge with probability p, seeded."""
+
+    p: Annotated[float, Field(ge=0, le=1)]
+    seed: int
+
+
+class GraphSection(_Section):
+    edges: list[tuple[Name, Name]] | None = None
+    random: RandomGraph | None = None
+    informed: Annotated[list[Name], Field(min_length=1)]
+
+    @model_validator(mode="after")
+    def _one_source(self) -> GraphSection:
+        if (self.edges is None) == (self.random is None):
+            raise ValueError("give exactly one of 'edges' or 'random'")
+        return self
+
+
+class MoveToPoseGains(_Section):
+    """Report eq. 3.9 with its stability conditions 3.10-3.12, and the report's tolerances."""
+
+    k_rho: float = 0.8
+    k_alpha: float = 5.0
+    k_beta: float = -2.5
+    position_tolerance_m: Positive = 0.1
+    heading_tolerance_rad: Positive = math.radians(5.0)
+
+    @model_validator(mode="after")
+    def _stable(self) -> MoveToPoseGains:
+        problems = []
+        if not self.k_rho > 0:
+            problems.append("k_rho must be > 0 (report eq. 3.10)")
+        if not self.k_beta < 0:
+            problems.append("k_beta must be < 0 (report eq. 3.11)")
+        if not self.k_alpha - self.k_rho > 0:
+            problems.append("k_alpha - k_rho must be > 0 (report eq. 3.12)")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+
+class TrajectoryGains(_Section):
+    """Feed-forward tracker: position gain (1/s), heading gain (1/s), hold band (m)."""
+
+    k_position: Positive = 2.0
+    k_heading: Positive = 6.0
+    hold_enter_m: Positive = 0.004
+    hold_exit_m: Positive = 0.010
+
+    @model_validator(mode="after")
+    def _band(self) -> TrajectoryGains:
+        if self.hold_exit_m <= self.hold_enter_m:
+            raise ValueError("hold_exit_m must exceed hold_enter_m (hysteresis)")
+        return self
+
+
+class ControlSection(_Section):
+    rate_hz: Annotated[float, Field(ge=10, le=200)] = 50.0
+    tracker: Literal["trajectory", "move_to_pose"] = "trajectory"
+    kappa: Positive = 1.5
+    move_to_pose: MoveToPoseGains = MoveToPoseGains()
+    trajectory: TrajectoryGains = TrajectoryGains()
+
+    @model_validator(mode="after")
+    def _discrete_stable(self) -> ControlSection:
+        # Explicit Euler on the consensus ODE needs kappa * dt well under 1.
+        if self.kappa / self.rate_hz > 0.2:
+            raise ValueError(
+                f"kappa * dt = {self.kappa / self.rate_hz:.2f} must be <= 0.2 for a stable "
+                "discrete consensus: lower kappa or raise rate_hz"
+            )
+        return self
+
+
+class LimitsSection(_Section):
+    wheel_radius_m: Positive = BURGER.wheel_radius_m
+    wheel_separation_m: Positive = BURGER.wheel_separation_m
+    robot_radius_m: Positive = BURGER.robot_radius_m
+    max_wheel_speed_mps: Positive = BURGER.max_wheel_speed_mps
+    max_linear_mps: Positive = BURGER.max_linear_mps
+    max_angular_radps: Positive = BURGER.max_angular_radps
+    max_linear_accel_mps2: Positive = 1.0
+    max_angular_accel_radps2: Positive = 8.0
+
+    def diff_drive(self) -> DiffDriveLimits:
+        return DiffDriveLimits(
+            wheel_radius_m=self.wheel_radius_m,
+            wheel_separation_m=self.wheel_separation_m,
+            robot_radius_m=self.robot_radius_m,
+            max_wheel_speed_mps=self.max_wheel_speed_mps,
+            max_linear_mps=self.max_linear_mps,
+            max_angular_radps=self.max_angular_radps,
+        )
+
+
+class TimeoutsSection(_Section):
+    pose_s: Positive = 0.5
+    neighbour_s: Positive = 0.5
+    leader_extrapolate_s: Positive = 0.5
+    watchdog_s: Positive = 0.3
+
+
+class LeaderSection(_Section):
+    rate_hz: Annotated[float, Field(ge=20, le=200)] = 20.0
+
+
+class WorldSection(_Section):
+    rate_hz: Annotated[float, Field(ge=100, le=1000)] = 200.0
+    pose_rate_hz: Annotated[float, Field(ge=10, le=500)] = 120.0
+    pose_noise_m: Annotated[float, Field(ge=0)] = 0.002
+    pose_noise_rad: Annotated[float, Field(ge=0)] = 0.005
+    command_timeout_s: Positive = 0.5
+
+
+class SwarmConfig(_Section):
+    name: Name = "default"
+    robots: Annotated[list[Robot], Field(min_length=1)]
+    graph: GraphSection
+    control: ControlSection = ControlSection()
+    limits: LimitsSection = LimitsSection()
+    timeouts: TimeoutsSection = TimeoutsSection()
+    leader: LeaderSection = LeaderSection()
+    world: WorldSection = WorldSection()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SwarmConfig:
+        names = [r.name for r in self.robots]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ValueError(f"robots: duplicate names {dupes}")
+        known = set(names)
+        for who in self.graph.informed:
+            if who not in known:
+                raise ValueError(f"graph.informed: robot {who!r} is not in [[robots]]")
+        for a, b in self.graph.edges or []:
+            for who in (a, b):
+                if who not in known:
+                    raise ValueError(f"graph.edges: robot {who!r} is not in [[robots]]")
+            if a == b:
+                raise ValueError(f"graph.edges: self-loop on {a!r}")
+        cut_off = [names[i] for i in self.unreachable_indices()]
+        if cut_off:
+            raise ValueError(
+                f"graph: {cut_off} have no path to an informed robot {list(self.graph.informed)}"
+            )
+        return self
+
+    @property
+    def robot_names(self) -> list[str]:
+        return [r.name for r in self.robots]
+
+    def robot(self, name: str) -> Robot:
+        for r in self.robots:
+            if r.name == name:
+                return r
+        raise ConfigError(f"robot {name!r} is not in the swarm file; known: {self.robot_names}")
+
+    def edge_indices(self) -> list[tuple[int, int]]:
+        if self.graph.random is not None:
+            return graph.erdos_renyi(len(self.robots), self.graph.random.p, self.graph.random.seed)
+        index = {n: i for i, n in enumerate(self.robot_names)}
+        return [(index[a], index[b]) for a, b in self.graph.edges or []]
+
+    @cached_property
+    def adjacency(self) -> FloatArray:
+        return graph.adjacency(len(self.robots), self.edge_indices())
+
+    def unreachable_indices(self) -> list[int]:
+        index = {n: i for i, n in enumerate(self.robot_names)}
+        a = graph.adjacency(len(self.robots), self.edge_indices())
+        ok = graph.reachable(a, [index[n] for n in self.graph.informed])
+        return [i for i in range(len(self.robots)) if i not in ok]
+
+    def neighbours_of(self, name: str) -> list[str]:
+        names = self.robot_names
+        return [names[j] for j in graph.neighbours(self.adjacency, names.index(name))]
+
+    def is_informed(self, name: str) -> bool:
+        return name in self.graph.informed
+
+    def edges_by_name(self) -> list[tuple[str, str]]:
+        names = self.robot_names
+        return [(names[i], names[j]) for i, j in self.edge_indices()]
+
+
+def parse_config(data: dict[str, Any], source: str = "swarm file") -> SwarmConfig:
+    try:
+        return SwarmConfig.model_validate(data)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            where = ".".join(str(p) for p in err["loc"]) or "(top level)"
+            lines.append(f"{source}: {where}: {err['msg'].removeprefix('Value error, ')}")
+        raise ConfigError("\n".join(lines)) from None
+
+
+def load_config(path: str | Path) -> SwarmConfig:
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    return parse_config(data, str(p))
+
+
+def default_config(robots: int, swarm: str = "default", driver: str = "sim") -> dict[str, Any]:
+    """A swarm-file dict for N simulated robots on a ring graph, the first robot informed."""
+    names = [f"tb3_{i + 1}" for i in range(robots)]
+    edges = [[names[i], names[(i + 1) % robots]] for i in range(robots)] if robots > 1 else []
+    if robots == 2:
+        edges = edges[:1]
+    return {
+        "name": swarm,
+        "robots": [
+            {"name": n, "rigid_body_id": i + 1, "driver": driver} for i, n in enumerate(names)
+        ],
+        "graph": {"edges": edges, "informed": [names[0]]},
+    }

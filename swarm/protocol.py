@@ -1,0 +1,207 @@
+"""Wire protocol v1: key expressions, message models and the msgpack codec.
+
+Every payload is a msgpack map carrying `v` (schema version) and `type` (message kind) next to
+the model's fields. Units are SI, angles in radians wrapped to (-pi, pi], the world frame is the
+floor plane with yaw counter-clockwise from +x. `decode` raises only `ProtocolError`, for any
+payload that is too large, not msgpack, of an unknown version or kind, of the wrong shape, or
+carrying NaN or infinity; receivers count those and drop them. See docs/protocol.md.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, ClassVar, Literal, TypeVar
+
+import msgpack
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+
+SCHEMA_VERSION = 1
+MAX_PAYLOAD_BYTES = 64 * 1024
+NAME_PATTERN = r"^[A-Za-z0-9_\-]{1,64}$"
+
+
+class ProtocolError(ValueError):
+    """A payload that is not a valid v1 message; the text says which rule it broke."""
+
+
+def _finite_number(value: Any) -> float:
+    # Lax pydantic would turn "1.5" or True into a float: the wire must carry real numbers.
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"expected a number, got {type(value).__name__}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise ValueError("NaN and infinity are not allowed")
+    return number
+
+
+Finite = Annotated[float, BeforeValidator(_finite_number)]
+Vec2 = tuple[Finite, Finite]
+Vec3 = tuple[Finite, Finite, Finite]
+Vec4 = tuple[Finite, Finite, Finite, Finite]
+Name = Annotated[str, Field(pattern=NAME_PATTERN)]
+Seq = Annotated[int, Field(ge=0, lt=2**63)]
+
+
+class Message(BaseModel):
+    """Base of every wire message: immutable, closed (unknown fields are rejected)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+    kind: ClassVar[str]
+
+
+class Pose(Message):
+    """A robot's measured pose, from the mocap bridge or the sim world."""
+
+    kind: ClassVar[str] = "pose"
+    robot: Name
+    x: Finite
+    y: Finite
+    yaw: Finite
+    stamp: Finite  # source time, seconds since the Unix epoch
+    frame: Seq = 0
+    valid: bool = True
+
+
+class AgentState(Message):
+    """An agent's formation-state estimate xi = (x, y, theta, scale), its rate, and context."""
+
+    kind: ClassVar[str] = "state"
+    robot: Name
+    seq: Seq
+    stamp: Finite
+    xi: Vec4
+    xi_rate: Vec4
+    pose: Vec3
+    target: Vec2
+    mode: Annotated[str, Field(max_length=32)]
+    informed: bool
+
+
+class LeaderState(Message):
+    """The virtual leader's desired formation state xi_d, its first and second derivatives."""
+
+    kind: ClassVar[str] = "leader"
+    seq: Seq
+    stamp: Finite
+    formation: Annotated[str, Field(max_length=64)]
+    xi: Vec4
+    xi_rate: Vec4
+    xi_accel: Vec4 = (0.0, 0.0, 0.0, 0.0)
+
+
+class Formation(Message):
+    """The formation template: each robot's offset r_iF in the formation frame."""
+
+    kind: ClassVar[str] = "formation"
+    formation: Annotated[str, Field(max_length=64)]
+    version: Seq
+    offsets: Annotated[dict[Name, Vec2], Field(max_length=1024)]
+
+
+class Command(Message):
+    """Body velocities for a simulated robot (the sim driver's wire format)."""
+
+    kind: ClassVar[str] = "cmd"
+    robot: Name
+    seq: Seq
+    stamp: Finite
+    v: Finite
+    w: Finite
+
+
+StatusValue = Finite | int | bool | Annotated[str, Field(max_length=256)]
+
+
+class Status(Message):
+    """A process's health: rates, timings, counters of dropped and rejected input."""
+
+    kind: ClassVar[str] = "status"
+    source: Name
+    role: Literal["agent", "leader", "world", "mocap", "router", "driver", "sim"]
+    stamp: Finite
+    fields: Annotated[dict[Annotated[str, Field(max_length=64)], StatusValue], Field(max_length=256)]
+
+
+class Truth(Message):
+    """The sim world's ground truth: every robot's exact pose and applied (v, w)."""
+
+    kind: ClassVar[str] = "truth"
+    stamp: Finite
+    poses: Annotated[dict[Name, Vec3], Field(max_length=1024)]
+    velocities: Annotated[dict[Name, Vec2], Field(max_length=1024)]
+
+
+_KINDS: dict[str, type[Message]] = {
+    cls.kind: cls for cls in (Pose, AgentState, LeaderState, Formation, Command, Status, Truth)
+}
+M = TypeVar("M", bound=Message)
+
+
+def encode(message: Message) -> bytes:
+    body = message.model_dump(mode="python")
+    body["v"] = SCHEMA_VERSION
+    body["type"] = message.kind
+    packed: bytes = msgpack.packb(body, use_bin_type=True)
+    return packed
+
+
+def decode(payload: bytes, expected: type[M]) -> M:
+    """Decode a payload that must be a message of type `expected`."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    try:
+        body = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_bin_len=0)
+    except Exception as exc:  # msgpack raises several unrelated types for bad input
+        raise ProtocolError(f"not a msgpack map: {exc.__class__.__name__}") from None
+    if not isinstance(body, dict):
+        raise ProtocolError("not a msgpack map")
+    version = body.pop("v", None)
+    if version != SCHEMA_VERSION:
+        raise ProtocolError(f"unsupported schema version {version!r}")
+    kind = body.pop("type", None)
+    if kind != expected.kind:
+        raise ProtocolError(f"expected a {expected.kind!r} message, got {kind!r}")
+    try:
+        return expected.model_validate(body)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "message"
+        raise ProtocolError(f"{expected.kind}.{where}: {first['msg']}") from None
+
+
+class Keys:
+    """Key expressions of one swarm (`swarm/<name>/...`), per docs/protocol.md."""
+
+    def __init__(self, swarm: str = "default") -> None:
+        self.root = f"swarm/{swarm}"
+
+    def pose(self, robot: str) -> str:
+        return f"{self.root}/pose/{robot}"
+
+    def state(self, robot: str) -> str:
+        return f"{self.root}/state/{robot}"
+
+    def cmd(self, robot: str) -> str:
+        return f"{self.root}/cmd/{robot}"
+
+    def status(self, source: str) -> str:
+        return f"{self.root}/status/{source}"
+
+    def alive(self, name: str) -> str:
+        return f"{self.root}/alive/{name}"
+
+    @property
+    def leader_state(self) -> str:
+        return f"{self.root}/leader/state"
+
+    @property
+    def leader_formation(self) -> str:
+        return f"{self.root}/leader/formation"
+
+    @property
+    def truth(self) -> str:
+        return f"{self.root}/sim/truth"
+
+    def last_chunk(self, key: str) -> str:
+        """The robot or process name a concrete key ends with."""
+        return key.rsplit("/", 1)[-1]
