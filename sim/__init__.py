@@ -1,0 +1,10 @@
+"""The simulated world and the `swarm sim` orchestrator.
+
+Owns the robot plants (unicycles with the Burger's wheel limits), the pose publisher (direct
+poses, or real NatNet over UDP through the mocap bridge), ground truth, the run folder
+(metrics.json, trace.csv, figures) and the process orchestration of a whole simulated swarm.
+
+May import: `swarm`, and `mocap_bridge` for its NatNet encoder. Never the agent or the leader:
+the world talks to them over the bus, as real robots would, and `swarm sim` runs them as
+processes.
+"""

@@ -1,6 +1,6 @@
 """Wire protocol v1: key expressions, message models and the msgpack codec.
 
-Every payload is a msgpack map carrying `v` (schema version) and `type` (message kind) next to
+Every payload is a msgpack map carrying `schema` (the schema version) and `type` (message kind) next to
 the model's fields. Units are SI, angles in radians wrapped to (-pi, pi], the world frame is the
 floor plane with yaw counter-clockwise from +x. `decode` raises only `ProtocolError`, for any
 payload that is too large, not msgpack, of an unknown version or kind, of the wrong shape, or
@@ -139,7 +139,7 @@ M = TypeVar("M", bound=Message)
 
 def encode(message: Message) -> bytes:
     body = message.model_dump(mode="python")
-    body["v"] = SCHEMA_VERSION
+    body["schema"] = SCHEMA_VERSION
     body["type"] = message.kind
     packed: bytes = msgpack.packb(body, use_bin_type=True)
     return packed
@@ -155,7 +155,7 @@ def decode(payload: bytes, expected: type[M]) -> M:
         raise ProtocolError(f"not a msgpack map: {exc.__class__.__name__}") from None
     if not isinstance(body, dict):
         raise ProtocolError("not a msgpack map")
-    version = body.pop("v", None)
+    version = body.pop("schema", None)
     if version != SCHEMA_VERSION:
         raise ProtocolError(f"unsupported schema version {version!r}")
     kind = body.pop("type", None)

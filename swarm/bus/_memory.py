@@ -59,6 +59,7 @@ class MemoryHub:
     live_subs: list[_LiveSub] = field(default_factory=list)
     tokens: list[_Token] = field(default_factory=list)
     published: int = 0
+    attachments: dict[str, bytes] = field(default_factory=dict)
 
     def deliver(self, key: str, payload: bytes) -> None:
         self.published += 1
@@ -91,8 +92,10 @@ class MemoryBus:
         self.hub = hub if hub is not None else MemoryHub()
         self._own: list[_Sub | _LiveSub | _Token] = []
 
-    def put(self, key: str, payload: bytes) -> None:
+    def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         self.hub.deliver(key, payload)
+        if attachment is not None:
+            self.hub.attachments[key] = attachment
 
     def subscribe(self, keyexpr: str, handler: Handler) -> _Sub:
         sub = _Sub(keyexpr, handler, self.hub)

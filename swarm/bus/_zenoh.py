@@ -91,12 +91,15 @@ class ZenohBus:
     def handler_errors(self) -> int:
         return self._inbox.handler_errors
 
-    def put(self, key: str, payload: bytes) -> None:
+    def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         pub = self._publishers.get(key)
         if pub is None:
             pub = self.session.declare_publisher(key, express=True)
             self._publishers[key] = pub
-        pub.put(payload)
+        if attachment is None:
+            pub.put(payload)
+        else:
+            pub.put(payload, attachment=attachment)
 
     def subscribe(self, keyexpr: str, handler: Handler) -> _ZSub:
         inbox = self._inbox

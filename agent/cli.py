@@ -1,0 +1,63 @@
+"""`swarm agent`: run one robot's controller."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarm.config import ConfigError, load_config
+from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
+
+
+def agent(
+    config: Annotated[Path, typer.Option(help="The swarm file.")],
+    robot: Annotated[str, typer.Option(help="This robot's name in the swarm file.")],
+    bus: Annotated[str, typer.Option(help=BUS_HELP)] = DEFAULT_BUS,
+    rate: Annotated[
+        float | None, typer.Option(help="Control rate in Hz (10-200); default from the file.")
+    ] = None,
+    driver: Annotated[
+        str | None, typer.Option(help="Override the robot's driver back end.")
+    ] = None,
+    check: Annotated[bool, typer.Option(help="Validate everything and exit.")] = False,
+) -> None:
+    """Run the formation controller of one robot until SIGINT/SIGTERM; the robot stops on exit."""
+    from tb3_driver.base import DriverError, Watchdog, load_driver
+
+    try:
+        cfg = load_config(config)
+        if rate is not None:
+            control = cfg.control.model_copy(update={"rate_hz": rate})
+            cfg = type(cfg).model_validate(
+                {**cfg.model_dump(), "control": control.model_dump()}
+            )
+        me = cfg.robot(robot)
+        factory = load_driver(driver or me.driver)
+        profile = parse_bus(bus)
+    except (ConfigError, DriverError, ValueError) as exc:
+        typer.echo(f"agent: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if check:
+        typer.echo(f"agent {robot}: config, driver {driver or me.driver!r} and bus are valid")
+        return
+
+    from agent.runtime import AgentRuntime
+    from swarm.bus import open_bus
+
+    async def main(stop: asyncio.Event) -> None:
+        b = await open_bus(profile)
+        try:
+            options = {"swarm": cfg.name, **me.driver_options}
+            drv = Watchdog(factory(robot, options, b), cfg.timeouts.watchdog_s)
+            await AgentRuntime(b, cfg, robot, drv).run(stop)
+        finally:
+            await b.close()
+
+    run_until_signal(main)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("agent")(agent)

@@ -1,0 +1,99 @@
+"""Consensus-based formation-state estimator (report eqs. 3.35 and 3.36), in discrete time.
+
+Theory of operation. Each agent i holds xi_i = (x, y, theta, scale), its understanding of the
+virtual formation frame, and its rate. Every tick it takes its neighbours' last published
+(xi_j, xi_dot_j), extrapolates each over its age (xi_j + xi_dot_j * age, so a 20 ms old
+message is not 20 ms behind), and computes
+
+    informed   (3.35): xi_dot_i = [sum_j a_ij (xi_dot_j - k (xi_i - xi_j)) + xi_dot_d - k (xi_i - xi_d)]
+                                  / (1 + sum_j a_ij)
+    uninformed (3.36): xi_dot_i = sum_j a_ij (xi_dot_j - k (xi_i - xi_j)) / sum_j a_ij
+
+then integrates xi_i += dt * xi_dot_i (explicit Euler: kappa * dt must stay well under 1; the
+swarm file enforces <= 0.2). Differences of theta are wrapped to (-pi, pi], so agents on
+either side of +-pi agree through the short way round. An agent that hears nobody (no
+neighbour, no leader) holds its estimate: xi_dot = 0.
+
+The accel (second derivative) travels the same way without the kappa term: it is only a
+feed-forward for the tracker, and averaging it keeps every agent's feed-forward consistent
+with the leader's once the estimates agree.
+
+This module is pure: arrays in, arrays out, no clocks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.geometry import FloatArray, wrap_angle
+
+THETA = 2  # index of the orientation in xi
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    """A neighbour's (or the leader's) last message and how old it is now."""
+
+    xi: FloatArray
+    xi_rate: FloatArray
+    age_s: float
+    xi_accel: FloatArray | None = None
+    weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class ConsensusResult:
+    xi: FloatArray
+    xi_rate: FloatArray
+    xi_accel: FloatArray
+
+
+def difference(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a - b with the orientation component wrapped."""
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    d[THETA] = wrap_angle(float(d[THETA]))
+    return d
+
+
+def extrapolate(n: Neighbour) -> FloatArray:
+    xi = np.asarray(n.xi, dtype=np.float64) + np.asarray(n.xi_rate, dtype=np.float64) * n.age_s
+    xi[THETA] = wrap_angle(float(xi[THETA]))
+    return xi
+
+
+def consensus_rate(
+    xi_i: FloatArray,
+    neighbours: Sequence[Neighbour],
+    leader: Neighbour | None,
+    kappa: float,
+) -> tuple[FloatArray, FloatArray]:
+    """(xi_dot_i, xi_ddot_i) by eq. 3.35 when `leader` is given, else eq. 3.36."""
+    total_w = 0.0
+    acc_rate = np.zeros(4)
+    acc_accel = np.zeros(4)
+    sources = list(neighbours) + ([leader] if leader is not None else [])
+    for n in sources:
+        w = n.weight
+        acc_rate += w * (np.asarray(n.xi_rate) - kappa * difference(xi_i, extrapolate(n)))
+        if n.xi_accel is not None:
+            acc_accel += w * np.asarray(n.xi_accel)
+        total_w += w
+    if total_w <= 0.0:
+        return np.zeros(4), np.zeros(4)
+    return acc_rate / total_w, acc_accel / total_w
+
+
+def consensus_step(
+    xi_i: FloatArray,
+    neighbours: Sequence[Neighbour],
+    leader: Neighbour | None,
+    kappa: float,
+    dt: float,
+) -> ConsensusResult:
+    rate, accel = consensus_rate(xi_i, neighbours, leader, kappa)
+    xi = np.asarray(xi_i, dtype=np.float64) + dt * rate
+    xi[THETA] = wrap_angle(float(xi[THETA]))
+    return ConsensusResult(xi, rate, accel)

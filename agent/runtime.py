@@ -1,0 +1,316 @@
+"""The agent process: wires the pure estimator, targets and tracker to the bus and a driver.
+
+Every input is decoded and checked when it arrives (on the loop, handed over by the bus),
+stored with its local receive time, and only read at the next tick: the tick never waits
+for I/O. Rejected payloads and stale or replayed messages are counted in status. Ages are
+measured on this machine's monotonic clock from receipt, so no clock sync between robots is
+needed for control (message stamps are wall-clock, for logs and metrics).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass, field
+from typing import TypeVar
+
+import numpy as np
+
+from agent.consensus import Neighbour, consensus_step
+from agent.formation import frame_for, target
+from agent.tracking import MoveToPoseGains, TrackerState, TrackGains, limit, move_to_pose, track
+from swarm.bus import Bus
+from swarm.config import SwarmConfig
+from swarm.protocol import (
+    AgentState,
+    Formation,
+    Keys,
+    LeaderState,
+    Message,
+    Pose,
+    ProtocolError,
+    Status,
+    decode,
+    encode,
+)
+from swarm.ticker import Ticker
+from tb3_driver.base import Driver
+
+STATUS_PERIOD_S = 0.5
+M = TypeVar("M", bound=Message)
+
+
+@dataclass
+class Received:
+    message: Message
+    at: float  # loop time of receipt
+
+
+@dataclass
+class Counters:
+    rejected: int = 0
+    stale: int = 0
+    spoofed: int = 0
+    by_key: dict[str, int] = field(default_factory=dict)
+
+
+class AgentRuntime:
+    def __init__(self, bus: Bus, config: SwarmConfig, robot: str, driver: Driver) -> None:
+        self.bus = bus
+        self.cfg = config
+        self.robot = robot
+        self.driver = driver
+        self.keys = Keys(config.name)
+        self.informed = config.is_informed(robot)
+        self.neighbours = config.neighbours_of(robot)
+        self.ticker = Ticker(config.control.rate_hz)
+        self.dt = 1.0 / config.control.rate_hz
+        self.limits = config.limits.diff_drive()
+        c = config.control
+        self.track_gains = TrackGains(**c.trajectory.model_dump())
+        self.mtp_gains = MoveToPoseGains(**c.move_to_pose.model_dump())
+
+        self.pose: Received | None = None
+        self.leader: Received | None = None
+        self.states: dict[str, Received] = {}
+        self.alive: set[str] = set()
+        self.offset: np.ndarray | None = None
+        self.formation_version = -1
+
+        self.xi: np.ndarray | None = None
+        self.xi_rate = np.zeros(4)
+        self.xi_accel = np.zeros(4)
+        self.tracker_state = TrackerState()
+        self.command = (0.0, 0.0)
+        self.mode = "starting"
+        self.target = np.zeros(2)
+        self.seq = 0
+        self.counters = Counters()
+        self._next_status = 0.0
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    # ---- inputs (run on the loop, one message at a time) ----
+
+    def _now(self) -> float:
+        assert self._loop is not None
+        return self._loop.time()
+
+    def _decode(self, key: str, payload: bytes, kind: type[M]) -> M | None:
+        try:
+            return decode(payload, kind)
+        except ProtocolError:
+            self.counters.rejected += 1
+            self.counters.by_key[key] = self.counters.by_key.get(key, 0) + 1
+            return None
+
+    def on_pose(self, key: str, payload: bytes) -> None:
+        msg = self._decode(key, payload, Pose)
+        if msg is None:
+            return
+        if msg.robot != self.robot:
+            self.counters.spoofed += 1
+            return
+        if not msg.valid:
+            return
+        old = self.pose
+        if old is not None and isinstance(old.message, Pose) and 0 < msg.frame <= old.message.frame:
+            self.counters.stale += 1
+            return
+        self.pose = Received(msg, self._now())
+
+    def on_state(self, key: str, payload: bytes) -> None:
+        msg = self._decode(key, payload, AgentState)
+        if msg is None:
+            return
+        who = self.keys.last_chunk(key)
+        if msg.robot != who or who not in self.neighbours:
+            self.counters.spoofed += 1
+            return
+        old = self.states.get(who)
+        if old is not None and isinstance(old.message, AgentState) and msg.seq <= old.message.seq:
+            # A restarted agent starts again at seq 1: accept it once the old one is stale.
+            if self._now() - old.at < self.cfg.timeouts.neighbour_s:
+                self.counters.stale += 1
+                return
+        self.states[who] = Received(msg, self._now())
+
+    def on_leader(self, key: str, payload: bytes) -> None:
+        msg = self._decode(key, payload, LeaderState)
+        if msg is None:
+            return
+        old = self.leader
+        if old is not None and isinstance(old.message, LeaderState) and msg.seq <= old.message.seq:
+            if self._now() - old.at < self.cfg.timeouts.leader_extrapolate_s:
+                self.counters.stale += 1
+                return
+        self.leader = Received(msg, self._now())
+
+    def on_formation(self, key: str, payload: bytes) -> None:
+        msg = self._decode(key, payload, Formation)
+        if msg is None:
+            return
+        offset = msg.offsets.get(self.robot)
+        if offset is None:
+            return
+        self.offset = np.array(offset, dtype=np.float64)
+        self.formation_version = msg.version
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        who = self.keys.last_chunk(key)
+        if alive:
+            self.alive.add(who)
+        else:
+            self.alive.discard(who)
+            self.states.pop(who, None)
+
+    # ---- the control tick ----
+
+    def _neighbour_inputs(self, now: float) -> list[Neighbour]:
+        out = []
+        for who in self.neighbours:
+            rec = self.states.get(who)
+            if rec is None or who not in self.alive:
+                continue
+            age = now - rec.at
+            if age > self.cfg.timeouts.neighbour_s:
+                continue
+            m = rec.message
+            assert isinstance(m, AgentState)
+            out.append(Neighbour(np.array(m.xi), np.array(m.xi_rate), age, None))
+        return out
+
+    def _leader_input(self, now: float) -> Neighbour | None:
+        if not self.informed or self.leader is None:
+            return None
+        m = self.leader.message
+        assert isinstance(m, LeaderState)
+        age = now - self.leader.at
+        horizon = self.cfg.timeouts.leader_extrapolate_s
+        if age <= horizon:
+            return Neighbour(np.array(m.xi), np.array(m.xi_rate), age, np.array(m.xi_accel))
+        # Silent leader: extrapolate to the horizon, then hold there.
+        held = np.array(m.xi) + np.array(m.xi_rate) * horizon
+        return Neighbour(held, np.zeros(4), 0.0, np.zeros(4))
+
+    def _stop(self, mode: str) -> None:
+        self.mode = mode
+        self.command = (0.0, 0.0)
+        self.driver.send(0.0, 0.0)
+
+    def tick(self, now: float) -> None:
+        pose_rec = self.pose
+        if pose_rec is None or now - pose_rec.at > self.cfg.timeouts.pose_s:
+            self._stop("no-pose")
+            self._publish(now)
+            return
+        pm = pose_rec.message
+        assert isinstance(pm, Pose)
+        pose = np.array([pm.x, pm.y, pm.yaw])
+        if self.offset is None:
+            self._stop("no-formation")
+            self._publish(now)
+            return
+        if self.xi is None:
+            self.xi = frame_for(pose, self.offset)
+
+        neighbours = self._neighbour_inputs(now)
+        leader = self._leader_input(now)
+        result = consensus_step(self.xi, neighbours, leader, self.cfg.control.kappa, self.dt)
+        self.xi, self.xi_rate = result.xi, result.xi_rate
+        self.xi_accel = result.xi_accel if leader is not None or neighbours else np.zeros(4)
+        tgt = target(self.xi, self.xi_rate, self.xi_accel, self.offset)
+        self.target = tgt.position
+
+        if self.cfg.control.tracker == "move_to_pose":
+            v, w = move_to_pose(pose, tgt.position, float(self.xi[2]), self.mtp_gains)
+        else:
+            v, w, self.tracker_state = track(
+                pose, tgt.position, tgt.velocity, tgt.acceleration,
+                self.track_gains, self.tracker_state,
+            )
+        lim = self.cfg.limits
+        v, w = limit(
+            v, w, self.command, self.dt, self.limits,
+            lim.max_linear_accel_mps2, lim.max_angular_accel_radps2,
+        )
+        self.command = (v, w)
+        self.mode = "informed" if leader is not None else ("consensus" if neighbours else "alone")
+        self.driver.send(v, w)
+        self._publish(now)
+
+    # ---- outputs ----
+
+    def _publish(self, now: float) -> None:
+        self.seq += 1
+        pose = (0.0, 0.0, 0.0)
+        if self.pose is not None:
+            pm = self.pose.message
+            assert isinstance(pm, Pose)
+            pose = (pm.x, pm.y, pm.yaw)
+        if self.xi is not None:
+            state = AgentState(
+                robot=self.robot,
+                seq=self.seq,
+                stamp=time.time(),
+                xi=tuple(float(x) for x in self.xi),  # type: ignore[arg-type]
+                xi_rate=tuple(float(x) for x in self.xi_rate),  # type: ignore[arg-type]
+                pose=pose,
+                target=(float(self.target[0]), float(self.target[1])),
+                mode=self.mode,
+                informed=self.informed,
+            )
+            self.bus.put(self.keys.state(self.robot), encode(state))
+        if now >= self._next_status:
+            self._next_status = now + STATUS_PERIOD_S
+            self.publish_status(now)
+
+    def status_fields(self, now: float) -> dict[str, float | int | bool | str]:
+        pose_age = -1.0 if self.pose is None else (now - self.pose.at) * 1e3
+        fields: dict[str, float | int | bool | str] = {
+            "mode": self.mode,
+            "informed": self.informed,
+            "rate_hz": self.cfg.control.rate_hz,
+            "neighbours_fresh": len(self._neighbour_inputs(now)),
+            "neighbours_alive": len(set(self.neighbours) & self.alive),
+            "pose_age_ms": pose_age,
+            "rejected": self.counters.rejected,
+            "stale": self.counters.stale,
+            "spoofed": self.counters.spoofed,
+            "v": self.command[0],
+            "w": self.command[1],
+            **self.ticker.stats.as_fields(),
+        }
+        trips = getattr(self.driver, "trips", None)
+        if isinstance(trips, int):
+            fields["watchdog_trips"] = trips
+        return fields
+
+    def publish_status(self, now: float) -> None:
+        status = Status(
+            source=self.robot, role="agent", stamp=time.time(), fields=self.status_fields(now)
+        )
+        self.bus.put(self.keys.status(self.robot), encode(status))
+
+    async def run(self, stop: asyncio.Event) -> None:
+        self._loop = asyncio.get_running_loop()
+        k = self.keys
+        subs = [
+            self.bus.subscribe(k.pose(self.robot), self.on_pose),
+            self.bus.subscribe(k.leader_formation, self.on_formation),
+            self.bus.watch_liveliness(k.alive("*"), self.on_alive),
+        ]
+        subs += [self.bus.subscribe(k.state(n), self.on_state) for n in self.neighbours]
+        if self.informed:
+            subs.append(self.bus.subscribe(k.leader_state, self.on_leader))
+        await self.driver.start()
+        token = self.bus.declare_token(k.alive(self.robot))
+        try:
+            await self.ticker.run(self.tick, stop)
+        finally:
+            # Stop the robot first: nothing below may run before the wheels are told zero.
+            await self.driver.stop()
+            self.mode = "stopped"
+            self.publish_status(self._now())
+            token.close()
+            for s in subs:
+                s.close()

@@ -1,0 +1,145 @@
+"""Tracking controllers for a unicycle, as small pure functions of (pose, target, gains).
+
+Theory of operation.
+- `move_to_pose` is the report's point-stabilisation law (eq. 3.9): v = k_rho rho,
+  w = k_alpha alpha + k_beta beta, kept as the baseline the benchmark compares against. Its
+  stability conditions (3.10-3.12) are checked when the swarm file is loaded. Inside the
+  report's tolerances (0.1 m, 5 deg) it stops, as the report's robots did.
+- `track` is ours. The motion capture sees the robot centre and the error is measured there,
+  so the centre itself is steered (a look-ahead point would lag a moving target by its
+  offset). The desired centre velocity is u = v_d + k_p (p_d - p): target velocity as
+  feed-forward plus a proportional correction. The robot drives along u at |u| cos(e) and
+  turns with w = w_ff + k_h e, where e is the heading error to u and w_ff the rate at which
+  u's direction turns (from the target's acceleration), so on a curved path the heading
+  keeps up without error. It may drive backwards when u points behind it (a hysteresis
+  band keeps it from dithering between the two), which halves the turning needed from
+  random starts. Near a static target a hold band (enter/exit hysteresis) stops it instead
+  of letting pose noise spin the wheels.
+- `limit` applies the per-wheel saturation that keeps curvature, then acceleration limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.geometry import DiffDriveLimits, FloatArray, saturate_wheels, wrap_angle
+
+FORWARD_FLIP_COS = -0.2  # flip drive direction only when u is > ~100 deg off the current one
+MOVING_SPEED_MPS = 0.005  # a target slower than this is treated as static for the hold band
+
+
+@dataclass(frozen=True)
+class TrackerState:
+    direction: int = 1  # +1 forward, -1 backward
+    holding: bool = False
+
+
+@dataclass(frozen=True)
+class TrackGains:
+    k_position: float
+    k_heading: float
+    hold_enter_m: float
+    hold_exit_m: float
+
+
+@dataclass(frozen=True)
+class MoveToPoseGains:
+    k_rho: float
+    k_alpha: float
+    k_beta: float
+    position_tolerance_m: float
+    heading_tolerance_rad: float
+
+
+def check_move_to_pose(g: MoveToPoseGains) -> list[str]:
+    """Violations of the report's stability conditions 3.10-3.12 (empty when stable)."""
+    problems = []
+    if not g.k_rho > 0:
+        problems.append("k_rho > 0 (3.10)")
+    if not g.k_beta < 0:
+        problems.append("k_beta < 0 (3.11)")
+    if not g.k_alpha - g.k_rho > 0:
+        problems.append("k_alpha - k_rho > 0 (3.12)")
+    return problems
+
+
+def move_to_pose(
+    pose: FloatArray, goal: FloatArray, goal_heading: float, g: MoveToPoseGains
+) -> tuple[float, float]:
+    """Report eq. 3.9 toward (goal, goal_heading), stopping inside the report's tolerances."""
+    dx, dy = float(goal[0] - pose[0]), float(goal[1] - pose[1])
+    theta = float(pose[2])
+    rho = math.hypot(dx, dy)
+    if rho < g.position_tolerance_m:
+        heading_error = wrap_angle(goal_heading - theta)
+        if abs(heading_error) < g.heading_tolerance_rad:
+            return 0.0, 0.0
+        return 0.0, g.k_alpha * heading_error
+    alpha = wrap_angle(math.atan2(dy, dx) - theta)
+    beta = wrap_angle(goal_heading - theta - alpha)
+    return g.k_rho * rho, g.k_alpha * alpha + g.k_beta * beta
+
+
+def track(
+    pose: FloatArray,
+    p_d: FloatArray,
+    v_d: FloatArray,
+    a_d: FloatArray,
+    g: TrackGains,
+    state: TrackerState,
+) -> tuple[float, float, TrackerState]:
+    """Centre-tracking law with feed-forward; returns (v, w, new state)."""
+    p = np.asarray(pose[:2], dtype=np.float64)
+    theta = float(pose[2])
+    error = np.asarray(p_d, dtype=np.float64) - p
+    dist = float(np.hypot(*error))
+    target_speed = float(np.hypot(*v_d))
+    static = target_speed < MOVING_SPEED_MPS
+
+    holding = state.holding
+    if static and (dist < g.hold_enter_m or (holding and dist < g.hold_exit_m)):
+        return 0.0, 0.0, TrackerState(state.direction, True)
+    holding = False
+
+    u = np.asarray(v_d, dtype=np.float64) + g.k_position * error
+    speed = float(np.hypot(*u))
+    if speed < 1e-9:
+        return 0.0, 0.0, TrackerState(state.direction, holding)
+    heading = np.array([math.cos(theta), math.sin(theta)])
+    direction = state.direction
+    if float(np.dot(u, heading * direction)) < FORWARD_FLIP_COS * speed:
+        direction = -direction
+    along = u * direction
+    heading_error = wrap_angle(math.atan2(along[1], along[0]) - theta)
+
+    # Turn rate of u's direction, from the target's acceleration (the part of u that moves
+    # smoothly); omitted when the target is static, where u's direction is set by the error.
+    w_ff = 0.0
+    if not static:
+        vd = np.asarray(v_d, dtype=np.float64)
+        ad = np.asarray(a_d, dtype=np.float64)
+        w_ff = float(vd[0] * ad[1] - vd[1] * ad[0]) / max(speed, target_speed) ** 2
+    v = direction * speed * max(0.0, math.cos(heading_error))
+    w = w_ff + g.k_heading * heading_error
+    return v, w, TrackerState(direction, holding)
+
+
+def limit(
+    v: float,
+    w: float,
+    previous: tuple[float, float],
+    dt: float,
+    limits: DiffDriveLimits,
+    max_linear_accel: float,
+    max_angular_accel: float,
+) -> tuple[float, float]:
+    """Wheel saturation (curvature kept), then acceleration limits, then saturation again."""
+    v, w = saturate_wheels(v, w, limits)
+    pv, pw = previous
+    dv_max, dw_max = max_linear_accel * dt, max_angular_accel * dt
+    v = pv + max(-dv_max, min(dv_max, v - pv))
+    w = pw + max(-dw_max, min(dw_max, w - pw))
+    return saturate_wheels(v, w, limits)

@@ -1,0 +1,88 @@
+"""What the leader publishes, as a pure function of time: the `Reference` interface.
+
+A reference gives xi_d(t) = (x, y, theta, scale) with its first and second time derivatives,
+and the formation template (each robot's offset r_iF). Time t is seconds since the
+trajectory started; t < 0 and t past the end hold the end points.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+Vec4 = tuple[float, float, float, float]
+ZERO4: Vec4 = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    xi: Vec4
+    xi_rate: Vec4 = ZERO4
+    xi_accel: Vec4 = ZERO4
+
+
+class Reference(Protocol):
+    name: str
+
+    @property
+    def duration_s(self) -> float | None:
+        """Length of the trajectory; None for one that holds or repeats forever."""
+
+    def sample(self, t: float) -> ReferenceSample: ...
+
+
+@dataclass(frozen=True)
+class StaticPose:
+    """A formation frame that does not move."""
+
+    name: str
+    xi: Vec4
+    duration_s: float | None = None
+
+    def sample(self, t: float) -> ReferenceSample:
+        return ReferenceSample(self.xi)
+
+
+@dataclass(frozen=True)
+class Rotation:
+    """A frame turning about its own origin at a constant rate (continuous, no steps)."""
+
+    name: str
+    center: tuple[float, float]
+    rate_radps: float
+    theta0: float = 0.0
+    scale: float = 1.0
+    duration_s: float | None = None
+
+    def sample(self, t: float) -> ReferenceSample:
+        tt = max(0.0, t if self.duration_s is None else min(t, self.duration_s))
+        moving = 0.0 <= t and (self.duration_s is None or t <= self.duration_s)
+        rate = self.rate_radps if moving else 0.0
+        theta = self.theta0 + self.rate_radps * tt
+        return ReferenceSample(
+            (self.center[0], self.center[1], theta, self.scale), (0.0, 0.0, rate, 0.0)
+        )
+
+
+def circle_offsets(robots: Sequence[str], radius: float) -> dict[str, tuple[float, float]]:
+    """Robots evenly spaced on a circle, the first on the +x axis of the formation frame."""
+    n = len(robots)
+    return {
+        name: (radius * math.cos(2 * math.pi * k / n), radius * math.sin(2 * math.pi * k / n))
+        for k, name in enumerate(robots)
+    }
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Everything a run needs to know about one formation, before any process starts."""
+
+    name: str
+    reference: Reference
+    offsets: Mapping[str, tuple[float, float]]
+    graph: Mapping[str, object] | None = None
+    starts: Mapping[str, tuple[float, float, float]] | None = None
+    duration_s: float | None = None
+    notes: tuple[str, ...] = field(default_factory=tuple)

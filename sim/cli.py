@@ -1,0 +1,88 @@
+"""`swarm sim` (a whole simulated swarm) and `swarm world` (the simulated world alone)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarm.config import ConfigError, load_config
+from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
+
+
+def world(
+    config: Annotated[Path, typer.Option(help="The swarm file.")],
+    starts: Annotated[Path, typer.Option(help="JSON file: robot name -> [x, y, yaw].")],
+    bus: Annotated[str, typer.Option(help=BUS_HELP)] = DEFAULT_BUS,
+    seed: Annotated[int, typer.Option(help="Seed of the pose noise.")] = 0,
+    mocap: Annotated[str, typer.Option(help="Pose output: direct (bus) or natnet (UDP).")] = "direct",
+) -> None:
+    """Integrate every robot of the swarm file and publish poses and ground truth."""
+    from sim.world import World
+    from swarm.bus import open_bus
+
+    try:
+        cfg = load_config(config)
+        start_poses = {k: tuple(v) for k, v in json.loads(starts.read_text()).items()}
+        missing = [r for r in cfg.robot_names if r not in start_poses]
+        if missing:
+            raise ConfigError(f"{starts}: no start pose for {missing}")
+        profile = parse_bus(bus)
+    except (ConfigError, ValueError, OSError) as exc:
+        typer.echo(f"world: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if mocap != "direct":
+        typer.echo(f"world: --mocap {mocap!r} is not available (use direct)", err=True)
+        raise typer.Exit(2)
+
+    async def main(stop: asyncio.Event) -> None:
+        b = await open_bus(profile)
+        try:
+            await World(b, cfg, start_poses, seed).run(stop)  # type: ignore[arg-type]
+        finally:
+            await b.close()
+
+    run_until_signal(main)
+
+
+def sim(
+    robots: Annotated[int, typer.Option(help="Number of robots (without --config).")] = 4,
+    formation: Annotated[str, typer.Option(help="Formation name or formation file.")] = "circle",
+    config: Annotated[Path | None, typer.Option(help="A swarm file instead of N defaults.")] = None,
+    duration: Annotated[float | None, typer.Option(help="Run length in seconds.")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the random starts and noise.")] = 1,
+    rate: Annotated[float | None, typer.Option(help="Agents' control rate in Hz.")] = None,
+    out: Annotated[Path, typer.Option(help="Run folder to write.")] = Path("runs/latest"),
+    steady_after: Annotated[
+        float | None, typer.Option(help="Start of the steady window (default: half the run).")
+    ] = None,
+    driver: Annotated[str | None, typer.Option(help="Driver back end for every robot.")] = None,
+    mocap: Annotated[str, typer.Option(help="Poses: direct, or natnet through the bridge.")] = "direct",
+    live: Annotated[bool, typer.Option(help="Print a live status line.")] = True,
+) -> None:
+    """Run a simulated swarm over Zenoh on 127.0.0.1 and write the run folder."""
+    from sim.orchestrator import SimError, SimOptions, format_summary, run_sim
+
+    opts = SimOptions(
+        robots=robots, formation=formation, config=config, duration_s=duration, seed=seed,
+        rate_hz=rate, out=out, steady_after_s=steady_after, driver=driver, mocap=mocap,
+        live=live,
+    )
+
+    async def main(stop: asyncio.Event) -> None:
+        try:
+            metrics = await run_sim(opts, stop)
+        except SimError as exc:
+            typer.echo(f"sim: {exc}", err=True)
+            raise typer.Exit(1) from None
+        typer.echo(format_summary(metrics, out))
+
+    run_until_signal(main)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("world")(world)
+    app.command("sim")(sim)

@@ -1,0 +1,188 @@
+"""Run metrics from ground truth: the report's J_i(t) (eq. 4.1) and the metrics.json summary.
+
+The error of robot i at time t is |r_i^d(t) - r_i(t)|, with r_i(t) the world's true position
+and r_i^d(t) the target given by the leader's true xi_d(t) and the template, not by any
+agent's belief. xi_d(t) between leader messages is the last message carried forward by its
+own rate and accel (exact for the continuous reference, and for the step reference, whose
+rate is zero). Pure numpy: no I/O.
+"""
+
+from __future__ import annotations
+
+import bisect
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from swarm.geometry import FloatArray, rot2
+
+SETTLE_TOLERANCE_M = 0.05
+COLLISION_DISTANCE_M = 0.2
+
+
+@dataclass(frozen=True)
+class LeaderSample:
+    stamp: float
+    xi: tuple[float, float, float, float]
+    xi_rate: tuple[float, float, float, float]
+    xi_accel: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class Trace:
+    robots: list[str]
+    t: FloatArray  # (T,) seconds since the run started
+    poses: FloatArray  # (T, N, 3) true poses
+    targets: FloatArray  # (T, N, 2)
+    errors: FloatArray  # (T, N)
+    commands: FloatArray  # (T, N, 2) last commanded (v, w)
+    applied: FloatArray  # (T, N, 2) (v, w) the world applied
+
+
+def leader_xi_at(samples: Sequence[LeaderSample], stamps: Sequence[float], t: float) -> FloatArray:
+    i = bisect.bisect_right(stamps, t) - 1
+    if i < 0:
+        return np.array(samples[0].xi)
+    s = samples[i]
+    dt = t - s.stamp
+    return np.array(s.xi) + np.array(s.xi_rate) * dt + 0.5 * np.array(s.xi_accel) * dt * dt
+
+
+def targets_for(xi: FloatArray, offsets: FloatArray) -> FloatArray:
+    """Eq. 3.37 with scale for every robot: offsets (N, 2) -> targets (N, 2)."""
+    r = rot2(float(xi[2]))
+    return np.asarray(xi[:2] + float(xi[3]) * offsets @ r.T, dtype=np.float64)
+
+
+def build_trace(
+    robots: list[str],
+    t0: float,
+    truth: Sequence[tuple[float, Mapping[str, Sequence[float]], Mapping[str, Sequence[float]]]],
+    leader: Sequence[LeaderSample],
+    offsets: Mapping[str, Sequence[float]],
+    commands: Mapping[str, Sequence[tuple[float, float, float]]],
+) -> Trace:
+    """Align truth samples (stamp, poses, applied) with the leader and the commands."""
+    stamps = [s.stamp for s in leader]
+    off = np.array([offsets[r] for r in robots], dtype=np.float64)
+    cmd_stamps = {r: [c[0] for c in commands.get(r, [])] for r in robots}
+    rows_t, rows_p, rows_tg, rows_c, rows_a = [], [], [], [], []
+    for stamp, poses, applied in truth:
+        xi = leader_xi_at(leader, stamps, stamp)
+        rows_t.append(stamp - t0)
+        rows_p.append([poses[r] for r in robots])
+        rows_a.append([applied[r] for r in robots])
+        rows_tg.append(targets_for(xi, off))
+        row_c = []
+        for r in robots:
+            k = bisect.bisect_right(cmd_stamps[r], stamp) - 1
+            row_c.append(commands[r][k][1:] if k >= 0 else (0.0, 0.0))
+        rows_c.append(row_c)
+    poses_arr = np.array(rows_p, dtype=np.float64).reshape(-1, len(robots), 3)
+    targets_arr = np.array(rows_tg, dtype=np.float64).reshape(-1, len(robots), 2)
+    errors = np.linalg.norm(targets_arr - poses_arr[:, :, :2], axis=2)
+    return Trace(
+        robots=robots,
+        t=np.array(rows_t, dtype=np.float64),
+        poses=poses_arr,
+        targets=targets_arr,
+        errors=errors,
+        commands=np.array(rows_c, dtype=np.float64).reshape(-1, len(robots), 2),
+        applied=np.array(rows_a, dtype=np.float64).reshape(-1, len(robots), 2),
+    )
+
+
+def settle_time(t: FloatArray, e: FloatArray, tol: float = SETTLE_TOLERANCE_M) -> float | None:
+    """First time after which e stays <= tol until the end; None if it never does."""
+    if len(e) == 0 or e[-1] > tol:
+        return None
+    above = np.flatnonzero(e > tol)
+    if len(above) == 0:
+        return float(t[0])
+    return float(t[above[-1] + 1])
+
+
+def min_separation(poses: FloatArray) -> tuple[float, int]:
+    """Smallest centre distance over the run, and the number of pairs ever closer than 0.2 m."""
+    n = poses.shape[1]
+    smallest = math.inf
+    collisions = 0
+    for i, j in itertools.combinations(range(n), 2):
+        d = np.linalg.norm(poses[:, i, :2] - poses[:, j, :2], axis=1)
+        smallest = min(smallest, float(d.min()))
+        collisions += int(bool((d < COLLISION_DISTANCE_M).any()))
+    return (smallest if n > 1 else math.nan), collisions
+
+
+def _r(x: float | None, digits: int = 4) -> float | None:
+    return None if x is None or not math.isfinite(x) else round(float(x), digits)
+
+
+def summarize(
+    trace: Trace,
+    formation: str,
+    duration_s: float,
+    control_rate_hz: float,
+    steady_after_s: float,
+    loop: Mapping[str, Any],
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    per_robot: dict[str, dict[str, float | None]] = {}
+    steady = trace.t >= steady_after_s
+    for i, name in enumerate(trace.robots):
+        e = trace.errors[:, i]
+        per_robot[name] = {
+            "rms_error_m": _r(float(np.sqrt(np.mean(e**2)))) if len(e) else None,
+            "max_error_m": _r(float(e.max())) if len(e) else None,
+            "final_error_m": _r(float(e[-1])) if len(e) else None,
+            "settle_time_s": _r(settle_time(trace.t, e), 2),
+            "steady_max_error_m": _r(float(e[steady].max())) if steady.any() else None,
+            "max_speed_mps": _r(float(np.abs(trace.applied[:, i, 0]).max())) if len(e) else None,
+        }
+    settles = [p["settle_time_s"] for p in per_robot.values()]
+    steady_max = [p["steady_max_error_m"] for p in per_robot.values()]
+    sep, collisions = min_separation(trace.poses)
+    all_e = trace.errors
+    summary = {
+        "rms_error_m": _r(float(np.sqrt(np.mean(all_e**2)))) if all_e.size else None,
+        "steady_max_error_m": None if None in steady_max else _r(max(steady_max)),  # type: ignore[type-var]
+        "settle_time_s": None if None in settles else _r(max(settles), 2),  # type: ignore[type-var]
+        "final_error_max_m": _r(float(all_e[-1].max())) if all_e.size else None,
+        "min_separation_m": _r(sep),
+        "collisions": collisions,
+        "max_speed_mps": _r(float(np.abs(trace.applied[:, :, 0]).max())) if all_e.size else None,
+    }
+    out: dict[str, Any] = {
+        "schema": 1,
+        "formation": formation,
+        "robots": len(trace.robots),
+        "duration_s": round(duration_s, 3),
+        "control_rate_hz": control_rate_hz,
+        "steady_after_s": steady_after_s,
+        "per_robot": per_robot,
+        "summary": summary,
+        "loop": dict(loop),
+    }
+    if extra:
+        out.update(extra)
+    return out
+
+
+def aggregate_loops(statuses: Mapping[str, Mapping[str, Any]]) -> dict[str, float | int]:
+    """Swarm-wide loop figures from each agent's last status: sums, worst percentiles."""
+    fields = [s for s in statuses.values() if "ticks" in s]
+    if not fields:
+        return {"ticks": 0, "period_p50_ms": 0.0, "period_p99_ms": 0.0,
+                "tick_compute_p99_ms": 0.0, "deadline_misses": 0}
+    return {
+        "ticks": int(sum(f["ticks"] for f in fields)),
+        "period_p50_ms": round(float(np.median([f["period_p50_ms"] for f in fields])), 3),
+        "period_p99_ms": round(float(max(f["period_p99_ms"] for f in fields)), 3),
+        "period_max_ms": round(float(max(f.get("period_max_ms", 0.0) for f in fields)), 3),
+        "tick_compute_p99_ms": round(float(max(f["tick_compute_p99_ms"] for f in fields)), 3),
+        "deadline_misses": int(sum(f["deadline_misses"] for f in fields)),
+    }

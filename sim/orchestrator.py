@@ -1,0 +1,429 @@
+"""`swarm sim`: a whole simulated swarm as real processes on this machine, and its run folder.
+
+Order of a run: pick a free port and start a Zenoh router on 127.0.0.1; ask the leader
+(`swarm leader --describe`, a process: the sim never imports the leader) for the formation's
+template, graph and starts; write the effective swarm file into the run folder; start the
+world, the leader and one `swarm agent` per robot, all clients of that router with scouting
+off; wait until every one is alive (liveliness); record ground truth, the leader's xi_d and
+the commands for the duration; stop agents first (each sends zero to its robot), then the
+leader, world and router; compute metrics and write the run folder. Children get
+PR_SET_PDEATHSIG, so even a killed orchestrator leaves no process behind.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import ctypes
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from sim.metrics import LeaderSample, aggregate_loops, build_trace, summarize, targets_for
+from sim.plant import random_starts
+from sim.rundir import write_figures, write_metrics, write_trace
+from swarm.bus import BusProfile, open_bus
+from swarm.config import ConfigError, default_config, parse_config
+from swarm.protocol import (
+    Command,
+    Formation,
+    Keys,
+    LeaderState,
+    ProtocolError,
+    Status,
+    Truth,
+    decode,
+)
+
+STARTUP_TIMEOUT_S = 60.0
+STOP_TIMEOUT_S = 8.0
+
+
+class SimError(RuntimeError):
+    """A run that could not start or finish; the message says which process and why."""
+
+
+@dataclass
+class SimOptions:
+    robots: int = 4
+    formation: str = "circle"
+    config: Path | None = None
+    duration_s: float | None = None
+    seed: int = 1
+    rate_hz: float | None = None
+    out: Path = Path("runs/latest")
+    steady_after_s: float | None = None
+    driver: str | None = None
+    mocap: str = "direct"
+    leader_args: list[str] = field(default_factory=list)
+    world_args: list[str] = field(default_factory=list)
+    agent_args: list[str] = field(default_factory=list)
+    live: bool = True
+    figures: bool = True
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def _die_with_parent() -> None:
+    # Linux prctl(PR_SET_PDEATHSIG, SIGTERM): the child is told to stop if we vanish.
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    os.setpgrp()  # our own group, so a terminal's Ctrl-C reaches only the orchestrator
+
+
+def swarm_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "swarm", *args]
+
+
+class Child:
+    def __init__(self, name: str, argv: list[str], log_dir: Path) -> None:
+        self.name = name
+        self.log_path = log_dir / f"{name}.log"
+        self._log = self.log_path.open("w")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.proc = subprocess.Popen(
+            argv, stdout=self._log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent, env=env
+        )
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def tail(self, lines: int = 8) -> str:
+        self._log.flush()
+        text = self.log_path.read_text(errors="replace").splitlines()
+        return "\n".join(text[-lines:])
+
+    def terminate(self) -> None:
+        if self.alive():
+            self.proc.send_signal(signal.SIGTERM)
+
+    async def wait(self, timeout: float) -> int | None:
+        deadline = time.monotonic() + timeout
+        while self.alive() and time.monotonic() < deadline:
+            await asyncio.sleep(0.02)
+        if self.alive():
+            self.proc.kill()
+            self.proc.wait()
+        self._log.close()
+        return self.proc.returncode
+
+
+def describe_formation(config_path: Path, formation: str) -> dict[str, Any]:
+    res = subprocess.run(
+        swarm_cmd("leader", "--config", str(config_path), "--formation", formation, "--describe"),
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if res.returncode != 0:
+        raise SimError(f"formation {formation!r}: {res.stderr.strip() or res.stdout.strip()}")
+    plan: dict[str, Any] = json.loads(res.stdout)
+    return plan
+
+
+class Recorder:
+    """Everything the run folder needs, collected from the bus by this process."""
+
+    def __init__(self, keys: Keys, robots: list[str]) -> None:
+        self.keys = keys
+        self.robots = robots
+        self.alive: set[str] = set()
+        self.truth: list[tuple[float, dict[str, tuple[float, ...]], dict[str, tuple[float, ...]]]] = []
+        self.leader: list[LeaderSample] = []
+        self.offsets: dict[str, tuple[float, float]] = {}
+        self.commands: dict[str, list[tuple[float, float, float]]] = {r: [] for r in robots}
+        self.status: dict[str, dict[str, Any]] = {}
+        self.rejected = 0
+        self.recording = False
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        who = self.keys.last_chunk(key)
+        (self.alive.add if alive else self.alive.discard)(who)
+
+    def on_truth(self, key: str, payload: bytes) -> None:
+        try:
+            m = decode(payload, Truth)
+        except ProtocolError:
+            self.rejected += 1
+            return
+        if self.recording:
+            self.truth.append((m.stamp, dict(m.poses), dict(m.velocities)))
+        self.latest_truth = m
+
+    def on_leader(self, key: str, payload: bytes) -> None:
+        try:
+            m = decode(payload, LeaderState)
+        except ProtocolError:
+            self.rejected += 1
+            return
+        self.leader.append(LeaderSample(m.stamp, m.xi, m.xi_rate, m.xi_accel))
+
+    def on_formation(self, key: str, payload: bytes) -> None:
+        with contextlib.suppress(ProtocolError):
+            self.offsets = dict(decode(payload, Formation).offsets)
+
+    def on_cmd(self, key: str, payload: bytes) -> None:
+        try:
+            m = decode(payload, Command)
+        except ProtocolError:
+            self.rejected += 1
+            return
+        if m.robot in self.commands and self.recording:
+            self.commands[m.robot].append((m.stamp, m.v, m.w))
+
+    def on_status(self, key: str, payload: bytes) -> None:
+        with contextlib.suppress(ProtocolError):
+            m = decode(payload, Status)
+            self.status[m.source] = dict(m.fields)
+
+    def live_errors(self) -> dict[str, float]:
+        truth = getattr(self, "latest_truth", None)
+        if truth is None or not self.leader or not self.offsets:
+            return {}
+        s = self.leader[-1]
+        dt = truth.stamp - s.stamp
+        xi = np.array(s.xi) + np.array(s.xi_rate) * dt
+        off = np.array([self.offsets.get(r, (0.0, 0.0)) for r in self.robots])
+        tg = targets_for(xi, off)
+        return {
+            r: float(np.hypot(*(tg[i] - np.array(truth.poses[r][:2]))))
+            for i, r in enumerate(self.robots)
+            if r in truth.poses
+        }
+
+
+def _effective_config(opts: SimOptions) -> dict[str, Any]:
+    if opts.config is not None:
+        import tomllib
+
+        try:
+            data: dict[str, Any] = tomllib.loads(opts.config.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise SimError(f"--config {opts.config}: {exc}") from None
+    else:
+        data = default_config(opts.robots)
+    if opts.rate_hz is not None:
+        data.setdefault("control", {})["rate_hz"] = opts.rate_hz
+    if opts.driver is not None:
+        for r in data.get("robots", []):
+            r["driver"] = opts.driver
+    return data
+
+
+def _write_config(path: Path, data: dict[str, Any]) -> None:
+    try:
+        parse_config(data, str(path))
+    except ConfigError as exc:
+        raise SimError(str(exc)) from None
+    path.write_text(tomli_w.dumps(data))
+
+
+async def _wait_for(cond: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise SimError(f"timed out after {timeout:.0f} s waiting for {what}")
+        await asyncio.sleep(0.05)
+
+
+async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[str, Any]:
+    stop = stop or asyncio.Event()
+    out = opts.out
+    out.mkdir(parents=True, exist_ok=True)
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
+
+    data = _effective_config(opts)
+    cfg_path = out / "swarm.toml"
+    _write_config(cfg_path, data)
+    plan = describe_formation(cfg_path, opts.formation)
+    if plan.get("graph"):
+        data["graph"] = plan["graph"]
+        _write_config(cfg_path, data)
+    cfg = parse_config(data, str(cfg_path))
+    robots = cfg.robot_names
+    duration = opts.duration_s or plan.get("duration_s") or 40.0
+    steady_after = opts.steady_after_s
+    if steady_after is None:
+        steady_after = plan.get("steady_after_s") or duration / 2.0
+    starts_data = plan.get("starts") or random_starts(robots, opts.seed)
+    starts_path = out / "starts.json"
+    starts_path.write_text(json.dumps({k: list(v) for k, v in starts_data.items()}, indent=1))
+    for note in plan.get("notes", []):
+        print(note, flush=True)
+
+    port = free_port()
+    bus_spec = f"local:{port}"
+    children: list[Child] = []
+    agents: list[Child] = []
+    router = Child("router", swarm_cmd("router", "--listen", f"tcp/127.0.0.1:{port}"), logs)
+    children.append(router)
+    keys = Keys(cfg.name)
+    recorder = Recorder(keys, robots)
+    bus = None
+    t0 = math.nan
+    t_end = math.nan
+    interrupted = False
+    try:
+        await _wait_for(lambda: _port_open(port) or not router.alive(), 20, "the Zenoh router")
+        if not router.alive():
+            raise SimError(f"router exited:\n{router.tail()}")
+        bus = await open_bus(BusProfile.local(port))
+        subs = [
+            bus.watch_liveliness(keys.alive("*"), recorder.on_alive),
+            bus.subscribe(keys.truth, recorder.on_truth),
+            bus.subscribe(keys.leader_state, recorder.on_leader),
+            bus.subscribe(keys.leader_formation, recorder.on_formation),
+            bus.subscribe(keys.cmd("*"), recorder.on_cmd),
+            bus.subscribe(keys.status("*"), recorder.on_status),
+        ]
+        common = ["--config", str(cfg_path), "--bus", bus_spec]
+        world_argv = swarm_cmd(
+            "world", *common, "--starts", str(starts_path), "--seed", str(opts.seed),
+            "--mocap", opts.mocap, *opts.world_args,
+        )
+        children.append(Child("world", world_argv, logs))
+        children.append(
+            Child("leader", swarm_cmd("leader", *common, "--formation", opts.formation,
+                                      *opts.leader_args), logs)
+        )
+        for r in robots:
+            child = Child(r, swarm_cmd("agent", *common, "--robot", r, *opts.agent_args), logs)
+            children.append(child)
+            agents.append(child)
+        members = {"world", "leader", *robots}
+
+        def ready() -> bool:
+            dead = [c for c in children if not c.alive()]
+            if dead:
+                raise SimError(f"{dead[0].name} exited during start-up:\n{dead[0].tail()}")
+            return members <= recorder.alive
+
+        await _wait_for(ready, STARTUP_TIMEOUT_S, f"all of {sorted(members)} to be alive")
+        recorder.recording = True
+        t0 = time.time()
+        t_end = t0 + duration
+        next_line = 0.0
+        while time.time() < t_end and not stop.is_set():
+            await asyncio.sleep(0.05)
+            dead = [c for c in children if not c.alive()]
+            if dead:
+                raise SimError(f"{dead[0].name} died during the run:\n{dead[0].tail()}")
+            if opts.live and time.monotonic() >= next_line:
+                next_line = time.monotonic() + (0.5 if sys.stdout.isatty() else 5.0)
+                _live_line(recorder, time.time() - t0, duration)
+        interrupted = stop.is_set()
+        t_end = min(t_end, time.time())
+        recorder.recording = False
+    finally:
+        # Agents first, so every robot is commanded to zero while the world still runs.
+        for c in agents:
+            c.terminate()
+        for c in agents:
+            await c.wait(STOP_TIMEOUT_S)
+        if bus is not None:
+            with contextlib.suppress(SimError):
+                await _wait_for(
+                    lambda: all(recorder.status.get(r, {}).get("mode") == "stopped"
+                                for r in robots),
+                    2.0, "final agent status",
+                )
+        for c in reversed(children[1:]):
+            if c not in agents:
+                c.terminate()
+                await c.wait(STOP_TIMEOUT_S)
+        if bus is not None:
+            await bus.close()
+        router.terminate()
+        await router.wait(STOP_TIMEOUT_S)
+        if opts.live:
+            print(flush=True)
+
+    if not recorder.truth or not recorder.offsets:
+        raise SimError("no ground truth or formation was recorded")
+    truth = [s for s in recorder.truth if s[0] <= t_end]
+    trace = build_trace(robots, t0, truth, recorder.leader, recorder.offsets, recorder.commands)
+    metrics = summarize(
+        trace,
+        formation=plan["formation"],
+        duration_s=float(trace.t[-1]) if len(trace.t) else 0.0,
+        control_rate_hz=cfg.control.rate_hz,
+        steady_after_s=steady_after,
+        loop=aggregate_loops({r: recorder.status.get(r, {}) for r in robots}),
+        extra={
+            "interrupted": interrupted,
+            "seed": opts.seed,
+            "tracker": cfg.control.tracker,
+            "mocap": opts.mocap,
+            "driver": cfg.robots[0].driver,
+            "notes": plan.get("notes", []),
+        },
+    )
+    write_metrics(out / "metrics.json", metrics)
+    write_trace(out / "trace.csv", trace)
+    if opts.figures:
+        write_figures(out, trace, plan["formation"])
+    return metrics
+
+
+def _port_open(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def _live_line(rec: Recorder, t: float, duration: float) -> None:
+    errors = rec.live_errors()
+    rates = [
+        1e3 / f["period_p50_ms"]
+        for r in rec.robots
+        if (f := rec.status.get(r)) and f.get("period_p50_ms")
+    ]
+    err = " ".join(f"{r}={e:.3f}" for r, e in errors.items())
+    rate = f"{min(rates):.1f}-{max(rates):.1f} Hz" if rates else "-"
+    misses = sum(int(f.get("deadline_misses", 0)) for r in rec.robots if (f := rec.status.get(r)))
+    line = f"t={t:5.1f}/{duration:.0f}s  error[m] {err}  loop {rate} misses {misses}"
+    if sys.stdout.isatty():
+        print("\r" + line.ljust(110), end="", flush=True)
+    else:
+        print(line, flush=True)
+
+
+def format_summary(metrics: dict[str, Any], out: Path) -> str:
+    s = metrics["summary"]
+    loop = metrics["loop"]
+    lines = [
+        f"formation {metrics['formation']}: {metrics['robots']} robots, "
+        f"{metrics['duration_s']:.1f} s at {metrics['control_rate_hz']:g} Hz",
+        f"  rms error {s['rms_error_m']} m, steady max {s['steady_max_error_m']} m "
+        f"(after {metrics['steady_after_s']:g} s), settle {s['settle_time_s']} s",
+        f"  min separation {s['min_separation_m']} m, collisions {s['collisions']}, "
+        f"max speed {s['max_speed_mps']} m/s",
+        f"  loop: {loop['ticks']} ticks, period p50 {loop['period_p50_ms']} ms "
+        f"p99 {loop['period_p99_ms']} ms, compute p99 {loop['tick_compute_p99_ms']} ms, "
+        f"deadline misses {loop['deadline_misses']}",
+    ]
+    for r, p in metrics["per_robot"].items():
+        lines.append(
+            f"  {r}: rms {p['rms_error_m']} max {p['max_error_m']} final {p['final_error_m']} "
+            f"settle {p['settle_time_s']} s steady max {p['steady_max_error_m']}"
+        )
+    lines.append(f"  run folder: {out}  (metrics.json, trace.csv, paths.png, errors.png)")
+    return "\n".join(lines)

@@ -1,0 +1,69 @@
+"""Robot plants: unicycles whose wheels saturate like the Burger's motors. Pure numpy.
+
+The wheels are clipped independently, as real motors saturate: unlike the agent's own
+curvature-keeping limiter, this one bends the path, so an agent that over-asks is punished
+the way a real robot would punish it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from swarm.geometry import DiffDriveLimits, FloatArray, unicycle_step
+
+
+class Plants:
+    def __init__(
+        self,
+        names: Sequence[str],
+        starts: Mapping[str, tuple[float, float, float]],
+        limits: DiffDriveLimits,
+    ) -> None:
+        self.names = list(names)
+        self.limits = limits
+        self.poses = np.array([starts[n] for n in self.names], dtype=np.float64)
+        self.commands = np.zeros((len(self.names), 2))
+        self.applied = np.zeros((len(self.names), 2))
+        self.index = {n: i for i, n in enumerate(self.names)}
+
+    def command(self, name: str, v: float, w: float) -> None:
+        self.commands[self.index[name]] = (v, w)
+
+    def applied_velocity(self, v: float, w: float) -> tuple[float, float]:
+        lim = self.limits
+        v = max(-lim.max_linear_mps, min(lim.max_linear_mps, v))
+        w = max(-lim.max_angular_radps, min(lim.max_angular_radps, w))
+        left, right = lim.wheel_speeds(v, w)
+        cap = lim.max_wheel_speed_mps
+        left, right = max(-cap, min(cap, left)), max(-cap, min(cap, right))
+        return lim.body_velocity(left, right)
+
+    def step(self, dt: float) -> None:
+        for i in range(len(self.names)):
+            v, w = self.applied_velocity(*self.commands[i])
+            self.applied[i] = (v, w)
+            self.poses[i] = unicycle_step(*self.poses[i], v, w, dt)
+
+
+def random_starts(
+    names: Sequence[str],
+    seed: int,
+    half_width_m: float = 1.2,
+    min_separation_m: float = 0.4,
+) -> dict[str, tuple[float, float, float]]:
+    """Uniform random poses in a square, pairwise at least `min_separation_m` apart."""
+    rng = np.random.default_rng(seed)
+    placed: list[FloatArray] = []
+    out: dict[str, tuple[float, float, float]] = {}
+    for name in names:
+        for _ in range(10_000):
+            p = rng.uniform(-half_width_m, half_width_m, size=2)
+            if all(np.hypot(*(p - q)) >= min_separation_m for q in placed):
+                break
+        else:
+            raise ValueError(f"cannot place {len(names)} robots {min_separation_m} m apart")
+        placed.append(p)
+        out[name] = (float(p[0]), float(p[1]), float(rng.uniform(-np.pi, np.pi)))
+    return out

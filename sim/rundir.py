@@ -1,0 +1,87 @@
+"""Writes the run folder: metrics.json, trace.csv and the figures (paths.png, errors.png).
+
+trace.csv columns (one row per ground-truth sample, 100 Hz): `t` seconds since the run
+started, then for each robot R: `R_x`, `R_y`, `R_yaw` (true pose, m and rad), `R_target_x`,
+`R_target_y` (target from the leader's true xi_d), `R_error` (J_i, m), `R_v`, `R_w` (last
+command sent by the agent), `R_applied_v`, `R_applied_w` (what the world's wheels did).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+from sim.metrics import SETTLE_TOLERANCE_M, Trace
+
+COLUMNS_PER_ROBOT = (
+    "x", "y", "yaw", "target_x", "target_y", "error", "v", "w", "applied_v", "applied_w",
+)
+
+
+def write_trace(path: Path, trace: Trace) -> None:
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["t"] + [f"{r}_{c}" for r in trace.robots for c in COLUMNS_PER_ROBOT])
+        for k in range(len(trace.t)):
+            row: list[float] = [round(float(trace.t[k]), 4)]
+            for i in range(len(trace.robots)):
+                row += [float(v) for v in trace.poses[k, i]]
+                row += [float(v) for v in trace.targets[k, i]]
+                row.append(float(trace.errors[k, i]))
+                row += [float(v) for v in trace.commands[k, i]]
+                row += [float(v) for v in trace.applied[k, i]]
+            writer.writerow([f"{v:.5g}" if isinstance(v, float) else v for v in row])
+
+
+def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
+    path.write_text(json.dumps(metrics, indent=2) + "\n")
+
+
+def write_figures(out: Path, trace: Trace, title: str) -> list[Path]:
+    """paths.png and errors.png, like the report's figures; skipped without matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return []
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    for i, name in enumerate(trace.robots):
+        c = colours[i % len(colours)]
+        ax.plot(trace.targets[:, i, 0], trace.targets[:, i, 1], "--", color=c, lw=1, alpha=0.7)
+        ax.plot(trace.poses[:, i, 0], trace.poses[:, i, 1], "-", color=c, lw=1.6, label=name)
+        if len(trace.t):
+            ax.plot(*trace.poses[0, i, :2], "o", color=c, mfc="none")
+            ax.plot(*trace.poses[-1, i, :2], "s", color=c)
+            ax.plot(*trace.targets[-1, i], "x", color="k", ms=8)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{title}: paths (solid), targets (dashed); o start, ■ end, × final target")
+    ax.title.set_fontsize(9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    paths = out / "paths.png"
+    fig.tight_layout()
+    fig.savefig(paths, dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i, name in enumerate(trace.robots):
+        ax.plot(trace.t, trace.errors[:, i], lw=1.2, label=name)
+    ax.axhline(SETTLE_TOLERANCE_M, color="k", ls=":", lw=1, label="settle band 0.05 m")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("J_i(t) = |r_i^d - r_i| [m]")
+    ax.set_title(f"{title}: position error per robot (report eq. 4.1)")
+    ax.set_yscale("symlog", linthresh=0.01)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    errors = out / "errors.png"
+    fig.tight_layout()
+    fig.savefig(errors, dpi=120)
+    plt.close(fig)
+    return [paths, errors]

@@ -1,0 +1,151 @@
+"""The world process: integrates every robot, publishes noisy poses and the ground truth.
+
+Like the OpenCR firmware, the world applies a command only while it is fresh
+(`world.command_timeout_s`): a robot whose agent died coasts to a stop by itself.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable, Mapping
+from typing import Protocol
+
+import numpy as np
+
+from sim.plant import Plants
+from swarm.bus import Bus
+from swarm.config import SwarmConfig
+from swarm.protocol import Command, Keys, Pose, ProtocolError, Status, Truth, decode, encode
+from swarm.ticker import Ticker
+
+TRUTH_RATE_HZ = 100.0
+STATUS_PERIOD_S = 1.0
+
+
+class PoseOutput(Protocol):
+    """Where measured poses go: the bus directly, or a motion-capture emulator."""
+
+    def publish(
+        self, frame: int, stamp: float, poses: Mapping[str, tuple[float, float, float]]
+    ) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class DirectPoses:
+    def __init__(self, bus: Bus, keys: Keys) -> None:
+        self.bus = bus
+        self.keys = keys
+
+    def publish(
+        self, frame: int, stamp: float, poses: Mapping[str, tuple[float, float, float]]
+    ) -> None:
+        for name, (x, y, yaw) in poses.items():
+            msg = Pose(robot=name, x=x, y=y, yaw=yaw, stamp=stamp, frame=frame)
+            self.bus.put(self.keys.pose(name), encode(msg))
+
+    def close(self) -> None:
+        return None
+
+
+class World:
+    def __init__(
+        self,
+        bus: Bus,
+        config: SwarmConfig,
+        starts: Mapping[str, tuple[float, float, float]],
+        seed: int = 0,
+        output_factory: Callable[[Bus, Keys], PoseOutput] = DirectPoses,
+    ) -> None:
+        self.bus = bus
+        self.cfg = config
+        self.keys = Keys(config.name)
+        self.plants = Plants(config.robot_names, starts, config.limits.diff_drive())
+        self.rng = np.random.default_rng(seed)
+        self.ticker = Ticker(config.world.rate_hz)
+        self.output = output_factory(bus, self.keys)
+        self.frame = 0
+        self.command_at: dict[str, float] = {}
+        self.rejected = 0
+        self.timeouts = 0
+        self._last: float | None = None
+        self._next_pose = 0.0
+        self._next_truth = 0.0
+        self._next_status = 0.0
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    def on_command(self, key: str, payload: bytes) -> None:
+        try:
+            msg = decode(payload, Command)
+        except ProtocolError:
+            self.rejected += 1
+            return
+        name = self.keys.last_chunk(key)
+        if msg.robot != name or name not in self.plants.index:
+            self.rejected += 1
+            return
+        self.plants.command(name, msg.v, msg.w)
+        assert self._loop is not None
+        self.command_at[name] = self._loop.time()
+
+    def measured(self) -> dict[str, tuple[float, float, float]]:
+        w = self.cfg.world
+        out = {}
+        for i, name in enumerate(self.plants.names):
+            x, y, yaw = self.plants.poses[i]
+            nx, ny = self.rng.normal(0.0, w.pose_noise_m, 2)
+            nyaw = self.rng.normal(0.0, w.pose_noise_rad)
+            out[name] = (float(x + nx), float(y + ny), float(np.angle(np.exp(1j * (yaw + nyaw)))))
+        return out
+
+    def tick(self, now: float) -> None:
+        dt = 0.0 if self._last is None else now - self._last
+        self._last = now
+        for name in self.plants.names:
+            at = self.command_at.get(name)
+            if at is not None and now - at > self.cfg.world.command_timeout_s:
+                self.plants.command(name, 0.0, 0.0)
+                del self.command_at[name]
+                self.timeouts += 1
+        if dt > 0:
+            self.plants.step(dt)
+        stamp = time.time()
+        if now >= self._next_pose:
+            self._next_pose += 1.0 / self.cfg.world.pose_rate_hz
+            if self._next_pose < now:
+                self._next_pose = now + 1.0 / self.cfg.world.pose_rate_hz
+            self.frame += 1
+            self.output.publish(self.frame, stamp, self.measured())
+        if now >= self._next_truth:
+            self._next_truth = now + 1.0 / TRUTH_RATE_HZ
+            names = self.plants.names
+            truth = Truth(
+                stamp=stamp,
+                poses={n: tuple(map(float, self.plants.poses[i])) for i, n in enumerate(names)},  # type: ignore[misc]
+                velocities={
+                    n: tuple(map(float, self.plants.applied[i])) for i, n in enumerate(names)  # type: ignore[misc]
+                },
+            )
+            self.bus.put(self.keys.truth, encode(truth))
+        if now >= self._next_status:
+            self._next_status = now + STATUS_PERIOD_S
+            fields: dict[str, float | int | bool | str] = {
+                "frame": self.frame,
+                "rejected": self.rejected,
+                "command_timeouts": self.timeouts,
+                **self.ticker.stats.as_fields(),
+            }
+            status = Status(source="world", role="world", stamp=stamp, fields=fields)
+            self.bus.put(self.keys.status("world"), encode(status))
+
+    async def run(self, stop: asyncio.Event) -> None:
+        self._loop = asyncio.get_running_loop()
+        sub = self.bus.subscribe(self.keys.cmd("*"), self.on_command)
+        token = self.bus.declare_token(self.keys.alive("world"))
+        try:
+            await self.ticker.run(self.tick, stop)
+        finally:
+            token.close()
+            sub.close()
+            self.output.close()
