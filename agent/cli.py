@@ -31,9 +31,7 @@ def agent(
         cfg = load_config(config)
         if rate is not None:
             control = cfg.control.model_copy(update={"rate_hz": rate})
-            cfg = type(cfg).model_validate(
-                {**cfg.model_dump(), "control": control.model_dump()}
-            )
+            cfg = type(cfg).model_validate({**cfg.model_dump(), "control": control.model_dump()})
         me = cfg.robot(robot)
         factory = load_driver(driver or me.driver)
         profile = parse_bus(bus)

@@ -5,12 +5,17 @@ virtual formation frame, and its rate. Every tick it takes its neighbours' last 
 (xi_j, xi_dot_j), extrapolates each over its age (xi_j + xi_dot_j * age, so a 20 ms old
 message is not 20 ms behind), and computes
 
-    informed   (3.35): xi_dot_i = [sum_j a_ij (xi_dot_j - k (xi_i - xi_j)) + xi_dot_d - k (xi_i - xi_d)]
-                                  / (1 + sum_j a_ij)
+    informed   (3.35): xi_dot_i = [sum_j a_ij (xi_dot_j - k (xi_i - xi_j))
+                                   + xi_dot_d - k (xi_i - xi_d)] / (1 + sum_j a_ij)
     uninformed (3.36): xi_dot_i = sum_j a_ij (xi_dot_j - k (xi_i - xi_j)) / sum_j a_ij
 
-then integrates xi_i += dt * xi_dot_i (explicit Euler: kappa * dt must stay well under 1; the
-swarm file enforces <= 0.2). Differences of theta are wrapped to (-pi, pi], so agents on
+The estimate is always held at the time of the current tick: a tick first propagates the
+previous estimate over the time that really elapsed (xi_i += xi_dot_i * elapsed, explicit
+Euler: kappa * dt must stay well under 1, and the swarm file enforces <= 0.2), then computes
+the new rate from neighbours extrapolated to now. Integrating first and publishing the
+result instead would hand out an estimate one tick in the future; every hop of the graph
+then adds that tick, and on a rotating formation the swarm runs ahead of the leader (0.16 s
+on a 4-ring at 50 Hz, measured). Differences of theta are wrapped to (-pi, pi], so agents on
 either side of +-pi agree through the short way round. An agent that hears nobody (no
 neighbour, no leader) holds its estimate: xi_dot = 0.
 
@@ -59,9 +64,7 @@ def difference(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def extrapolate(n: Neighbour) -> FloatArray:
-    xi = np.asarray(n.xi, dtype=np.float64) + np.asarray(n.xi_rate, dtype=np.float64) * n.age_s
-    xi[THETA] = wrap_angle(float(xi[THETA]))
-    return xi
+    return propagate(n.xi, n.xi_rate, n.age_s)
 
 
 def consensus_rate(
@@ -86,14 +89,22 @@ def consensus_rate(
     return acc_rate / total_w, acc_accel / total_w
 
 
+def propagate(xi: FloatArray, xi_rate: FloatArray, elapsed_s: float) -> FloatArray:
+    """The estimate carried forward by its rate over `elapsed_s`, orientation wrapped."""
+    out = np.asarray(xi, dtype=np.float64) + np.asarray(xi_rate, dtype=np.float64) * elapsed_s
+    out[THETA] = wrap_angle(float(out[THETA]))
+    return out
+
+
 def consensus_step(
     xi_i: FloatArray,
+    previous_rate: FloatArray,
+    elapsed_s: float,
     neighbours: Sequence[Neighbour],
     leader: Neighbour | None,
     kappa: float,
-    dt: float,
 ) -> ConsensusResult:
-    rate, accel = consensus_rate(xi_i, neighbours, leader, kappa)
-    xi = np.asarray(xi_i, dtype=np.float64) + dt * rate
-    xi[THETA] = wrap_angle(float(xi[THETA]))
+    """One tick: propagate the estimate to now, then its new rate (eq. 3.35 or 3.36)."""
+    xi = propagate(xi_i, previous_rate, elapsed_s)
+    rate, accel = consensus_rate(xi, neighbours, leader, kappa)
     return ConsensusResult(xi, rate, accel)

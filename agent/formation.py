@@ -25,9 +25,7 @@ class Target:
     acceleration: FloatArray
 
 
-def target(
-    xi: FloatArray, xi_rate: FloatArray, xi_accel: FloatArray, offset: FloatArray
-) -> Target:
+def target(xi: FloatArray, xi_rate: FloatArray, xi_accel: FloatArray, offset: FloatArray) -> Target:
     c = np.asarray(xi[:2], dtype=np.float64)
     theta, s = float(xi[2]), float(xi[3])
     c_dot, th_dot, s_dot = np.asarray(xi_rate[:2]), float(xi_rate[2]), float(xi_rate[3])

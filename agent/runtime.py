@@ -79,6 +79,7 @@ class AgentRuntime:
 
         self.xi: np.ndarray | None = None
         self.xi_rate = np.zeros(4)
+        self._xi_at = 0.0  # loop time the estimate refers to
         self.xi_accel = np.zeros(4)
         self.tracker_state = TrackerState()
         self.command = (0.0, 0.0)
@@ -102,6 +103,14 @@ class AgentRuntime:
             self.counters.rejected += 1
             self.counters.by_key[key] = self.counters.by_key.get(key, 0) + 1
             return None
+
+    def _is_replay(self, old: Received, seq: int, timeout_s: float) -> bool:
+        """Not newer than the last message kept, which is still fresh.
+
+        A restarted publisher starts again at seq 1: it is accepted once the old one is stale.
+        """
+        old_seq = getattr(old.message, "seq", -1)
+        return bool(seq <= old_seq and self._now() - old.at < timeout_s)
 
     def on_pose(self, key: str, payload: bytes) -> None:
         msg = self._decode(key, payload, Pose)
@@ -127,11 +136,9 @@ class AgentRuntime:
             self.counters.spoofed += 1
             return
         old = self.states.get(who)
-        if old is not None and isinstance(old.message, AgentState) and msg.seq <= old.message.seq:
-            # A restarted agent starts again at seq 1: accept it once the old one is stale.
-            if self._now() - old.at < self.cfg.timeouts.neighbour_s:
-                self.counters.stale += 1
-                return
+        if old is not None and self._is_replay(old, msg.seq, self.cfg.timeouts.neighbour_s):
+            self.counters.stale += 1
+            return
         self.states[who] = Received(msg, self._now())
 
     def on_leader(self, key: str, payload: bytes) -> None:
@@ -139,10 +146,11 @@ class AgentRuntime:
         if msg is None:
             return
         old = self.leader
-        if old is not None and isinstance(old.message, LeaderState) and msg.seq <= old.message.seq:
-            if self._now() - old.at < self.cfg.timeouts.leader_extrapolate_s:
-                self.counters.stale += 1
-                return
+        if old is not None and self._is_replay(
+            old, msg.seq, self.cfg.timeouts.leader_extrapolate_s
+        ):
+            self.counters.stale += 1
+            return
         self.leader = Received(msg, self._now())
 
     def on_formation(self, key: str, payload: bytes) -> None:
@@ -212,10 +220,15 @@ class AgentRuntime:
             return
         if self.xi is None:
             self.xi = frame_for(pose, self.offset)
+            self._xi_at = now
 
         neighbours = self._neighbour_inputs(now)
         leader = self._leader_input(now)
-        result = consensus_step(self.xi, neighbours, leader, self.cfg.control.kappa, self.dt)
+        elapsed = now - self._xi_at
+        self._xi_at = now
+        result = consensus_step(
+            self.xi, self.xi_rate, elapsed, neighbours, leader, self.cfg.control.kappa
+        )
         self.xi, self.xi_rate = result.xi, result.xi_rate
         self.xi_accel = result.xi_accel if leader is not None or neighbours else np.zeros(4)
         tgt = target(self.xi, self.xi_rate, self.xi_accel, self.offset)
@@ -225,13 +238,22 @@ class AgentRuntime:
             v, w = move_to_pose(pose, tgt.position, float(self.xi[2]), self.mtp_gains)
         else:
             v, w, self.tracker_state = track(
-                pose, tgt.position, tgt.velocity, tgt.acceleration,
-                self.track_gains, self.tracker_state,
+                pose,
+                tgt.position,
+                tgt.velocity,
+                tgt.acceleration,
+                self.track_gains,
+                self.tracker_state,
             )
         lim = self.cfg.limits
         v, w = limit(
-            v, w, self.command, self.dt, self.limits,
-            lim.max_linear_accel_mps2, lim.max_angular_accel_radps2,
+            v,
+            w,
+            self.command,
+            self.dt,
+            self.limits,
+            lim.max_linear_accel_mps2,
+            lim.max_angular_accel_radps2,
         )
         self.command = (v, w)
         self.mode = "informed" if leader is not None else ("consensus" if neighbours else "alone")

@@ -1,33 +1,103 @@
-"""Resolves a `--formation` argument (a built-in name or a file) into a `Plan`."""
+"""Resolves a `--formation` argument (a built-in name, a shipped file or a path) into a `Plan`.
+
+Lookup order: the two code-defined built-ins ("circle", "rotating-circle"); a formation file
+shipped in `leader/formations/` by its name ("f4-rotating-circle") or a unique prefix ("f4");
+then a path to the user's own file. Everything else is a `FormationError`.
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
 
-from leader.reference import Plan, Rotation, StaticPose, circle_offsets
+from leader import shapes
+from leader.formation_file import MODES, FormationError, build_plan, load_formation_file
+from leader.motions import Orbit, Segment, StepClock
+from leader.motions import Sequence as MotionSequence
+from leader.reference import Plan, Rotation, StaticPose
 
+__all__ = ["FormationError", "builtin_names", "resolve", "shipped_files", "shipped_names"]
 
-class FormationError(ValueError):
-    """An unknown formation name or an invalid formation file."""
+_ROTATING_RATE = (math.pi / 5) / 3.0
 
 
 def builtin_names() -> list[str]:
     return ["circle", "rotating-circle"]
 
 
-def resolve(spec: str, robots: Sequence[str]) -> Plan:
+def shipped_files() -> dict[str, Path]:
+    """The formation files shipped with the package, by name (file stem)."""
+    root = resources.files("leader") / "formations"
+    out: dict[str, Path] = {}
+    for entry in root.iterdir():
+        if entry.name.endswith(".toml"):
+            out[entry.name.removesuffix(".toml")] = Path(str(entry))
+    return dict(sorted(out.items()))
+
+
+def shipped_names() -> list[str]:
+    return list(shipped_files())
+
+
+def _builtin(spec: str, robots: Sequence[str], mode: str) -> Plan:
+    offsets = shapes.circle(robots, 0.5)
     if spec == "circle":
         return Plan(
             name="circle",
             reference=StaticPose("circle", (0.0, 0.0, 0.0, 1.0)),
-            offsets=circle_offsets(robots, 0.5),
+            offsets=offsets,
+            mode=mode,
         )
-    if spec == "rotating-circle":
-        # The report's formation four (pi/5 rad every 3 s about (0, -0.5)), made continuous.
+    # The report's formation four (pi/5 rad every 3 s about (0, -0.5)), for ever.
+    start = (0.0, -0.5, 0.0, 1.0)
+    if mode == "step":
+        path = Orbit(start, (0.0, -0.5), _ROTATING_RATE)
+        reference = MotionSequence(
+            "rotating-circle", (Segment("rotate", path, StepClock(math.inf, 3.0)),)
+        )
         return Plan(
             name="rotating-circle",
-            reference=Rotation("rotating-circle", (0.0, -0.5), (math.pi / 5) / 3.0),
-            offsets=circle_offsets(robots, 0.5),
+            reference=reference,
+            offsets=offsets,
+            mode=mode,
+            notes=("rotating-circle: step mode, pi/5 every 3 s",),
         )
-    raise FormationError(f"unknown formation {spec!r}; built in: {', '.join(builtin_names())}")
+    return Plan(
+        name="rotating-circle",
+        reference=Rotation("rotating-circle", (0.0, -0.5), _ROTATING_RATE),
+        offsets=offsets,
+        mode=mode,
+    )
+
+
+def _file_for(spec: str) -> Path | None:
+    shipped = shipped_files()
+    if spec in shipped:
+        return shipped[spec]
+    matches = [p for n, p in shipped.items() if n.startswith(spec + "-")]
+    if len(matches) == 1:
+        return matches[0]
+    p = Path(spec)
+    if p.suffix == ".toml" or p.exists():
+        return p
+    return None
+
+
+def resolve(spec: str, robots: Sequence[str], mode: str | None = None) -> Plan:
+    """The plan for `spec`; `mode` ("continuous" or "step") overrides the file's own."""
+    if mode is not None and mode not in MODES:
+        raise FormationError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if not robots:
+        raise FormationError("a formation needs at least one robot")
+    if spec in builtin_names():
+        return _builtin(spec, robots, mode or "continuous")
+    path = _file_for(spec)
+    if path is None:
+        known = ", ".join(builtin_names() + shipped_names())
+        raise FormationError(
+            f"unknown formation {spec!r}: not a built-in ({known}) nor a formation file"
+        )
+    return build_plan(load_formation_file(path), robots, mode)
+

@@ -4,15 +4,27 @@ from __future__ import annotations
 
 import asyncio
 import json
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from leader.catalog import FormationError, resolve
+from leader.catalog import FormationError, builtin_names, resolve, shipped_files
 from leader.reference import Plan
-from swarm.config import ConfigError, SwarmConfig, load_config
+from swarm.config import ConfigError, SwarmConfig, default_config, load_config
 from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
+
+
+class ModeChoice(StrEnum):
+    continuous = "continuous"
+    step = "step"
+
+
+MODE_HELP = (
+    "Reference mode: continuous (smooth, retimed to the robots' limits) or step (the "
+    "report's scheme: fixed increments every period). Default: the formation's own."
+)
 
 
 def describe(plan: Plan) -> dict[str, object]:
@@ -24,13 +36,22 @@ def describe(plan: Plan) -> dict[str, object]:
         "starts": {k: list(v) for k, v in plan.starts.items()} if plan.starts else None,
         "duration_s": plan.duration_s,
         "notes": list(plan.notes),
+        "mode": plan.mode,
+        "steady_after_s": plan.steady_after_s,
+        "retimed_from_s": plan.retimed_from_s,
+        "segments": [
+            {"kind": s.kind, "start_s": s.start_s, "end_s": s.end_s} for s in plan.segments
+        ],
+        "description": plan.description,
     }
 
 
-def _load(config: Path, formation: str) -> tuple[SwarmConfig, Plan]:
+def _load(
+    config: Path, formation: str, mode: ModeChoice | None = None
+) -> tuple[SwarmConfig, Plan]:
     try:
         cfg = load_config(config)
-        plan = resolve(formation, cfg.robot_names)
+        plan = resolve(formation, cfg.robot_names, mode.value if mode else None)
     except (ConfigError, FormationError) as exc:
         typer.echo(str(exc), err=True)
         raise typer.Exit(2) from None
@@ -48,9 +69,10 @@ def leader(
     describe_only: Annotated[
         bool, typer.Option("--describe", help="Print the formation plan as JSON and exit.")
     ] = False,
+    mode: Annotated[ModeChoice | None, typer.Option(help=MODE_HELP)] = None,
 ) -> None:
     """Publish the virtual leader's formation state xi_d and the formation template."""
-    cfg, plan = _load(config, formation)
+    cfg, plan = _load(config, formation, mode)
     if describe_only:
         typer.echo(json.dumps(describe(plan)))
         return
@@ -78,5 +100,70 @@ def leader(
     run_until_signal(main)
 
 
+def _summary(name: str, origin: str, plan: Plan) -> dict[str, object]:
+    return {
+        "name": name,
+        "origin": origin,
+        "mode": plan.mode,
+        "duration_s": plan.duration_s,
+        "retimed_from_s": plan.retimed_from_s,
+        "description": plan.description,
+        "notes": list(plan.notes),
+    }
+
+
+def formations(
+    files: Annotated[
+        list[Path] | None, typer.Argument(help="Formation files of your own to list too.")
+    ] = None,
+    robots: Annotated[int, typer.Option(min=1, help="How many robots to plan for.")] = 4,
+    config: Annotated[
+        Path | None, typer.Option(help="Plan for this swarm file's robots instead.")
+    ] = None,
+    mode: Annotated[ModeChoice | None, typer.Option(help=MODE_HELP)] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """List the built-in and shipped formations with their (retimed) durations and notes."""
+    try:
+        names = load_config(config).robot_names if config else [
+            r["name"] for r in default_config(robots)["robots"]
+        ]
+    except ConfigError as exc:
+        typer.echo(str(exc), err=True)
+        raise typer.Exit(2) from None
+    entries: list[tuple[str, str]] = [(n, "built-in") for n in builtin_names()]
+    entries += [(n, "shipped") for n in shipped_files()]
+    entries += [(str(f), "file") for f in files or []]
+    rows: list[dict[str, object]] = []
+    failed = False
+    for spec, origin in entries:
+        try:
+            plan = resolve(spec, names, mode.value if mode else None)
+        except FormationError as exc:
+            failed = True
+            rows.append({"name": spec, "origin": origin, "error": str(exc)})
+            continue
+        rows.append(_summary(spec, origin, plan))
+    if as_json:
+        typer.echo(json.dumps(rows, indent=1))
+    else:
+        for row in rows:
+            if "error" in row:
+                typer.echo(f"{row['name']}  ({row['origin']})  ERROR: {row['error']}")
+                continue
+            d = row["duration_s"]
+            length = "endless" if d is None else f"{d:.1f} s"
+            if row["retimed_from_s"] is not None:
+                length += f" (retimed from {row['retimed_from_s']:.1f} s)"
+            typer.echo(f"{row['name']}  [{row['origin']}, {row['mode']}]  {length}")
+            if row["description"]:
+                typer.echo(f"    {row['description']}")
+            for note in row["notes"]:  # type: ignore[attr-defined]
+                typer.echo(f"    - {note}")
+    if failed:
+        raise typer.Exit(1)
+
+
 def register(app: typer.Typer) -> None:
     app.command("leader")(leader)
+    app.command("formations")(formations)

@@ -203,10 +203,10 @@ class Flower:
 class Waypoints:
     """The frame origin runs through `points` (the start pose first) at about `speed`.
 
-    A C2 cubic spline (scipy) through the points, parametrised by chord length / speed, so the
-    corners are rounded and the speed is only approximately `speed`; the retiming catches
-    what is too fast. heading "fixed" keeps theta; "tangent" turns the frame with the path,
-    keeping its initial offset from the tangent (so theta is continuous at the start).
+    A quintic interpolating spline (scipy, C4) through the points, parametrised by chord
+    length / speed, so the corners are rounded and the speed is only approximately `speed`;
+    the retiming catches what is too fast. heading "fixed" keeps theta; "tangent" turns the
+    frame with the path, keeping its initial offset from the tangent (theta stays continuous).
     """
 
     start: Vec4
@@ -218,15 +218,18 @@ class Waypoints:
     _theta_table: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        from scipy.interpolate import CubicSpline
+        from scipy.interpolate import make_interp_spline
 
         pts = np.array([(self.start[X], self.start[Y]), *self.points], dtype=np.float64)
         chords = np.hypot(*np.diff(pts, axis=0).T)
         if np.any(chords < 1e-9):
             raise ValueError("path: two consecutive waypoints coincide")
         knots = np.concatenate([[0.0], np.cumsum(chords) / self.speed])
-        bc = "natural" if len(pts) > 2 else "not-a-knot"
-        object.__setattr__(self, "_spline", CubicSpline(knots, pts, bc_type=bc))
+        # Quintic, so the third derivative (in the tangent heading's accel) is continuous;
+        # zero curvature and jerk at both ends, which is solvable from two points up.
+        ends = [(2, np.zeros(2)), (3, np.zeros(2))]
+        spline = make_interp_spline(knots, pts, k=5, bc_type=(ends, ends))
+        object.__setattr__(self, "_spline", spline)
         object.__setattr__(self, "_knots", knots)
         if self.heading == "tangent":
             # atan2 alone wraps; a dense unwrapped table picks the right branch at any u.
@@ -356,7 +359,7 @@ class StepClock:
         return self.length
 
     def updates(self) -> int:
-        """How many increments the segment makes (math.inf for an endless one)."""
+        """How many increments the segment makes (-1 for an endless one)."""
         return math.ceil(self.length / self.period) if math.isfinite(self.length) else -1
 
     def __call__(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -373,8 +376,15 @@ class StepClock:
 
 
 class ManySampler(Protocol):
+    """A `leader.reference.Reference` that also samples many instants at once."""
+
+    @property
+    def name(self) -> str: ...
+
     @property
     def duration_s(self) -> float | None: ...
+
+    def sample(self, t: float) -> ReferenceSample: ...
 
     def sample_many(self, t: FloatArray) -> Jet: ...
 

@@ -3,12 +3,16 @@
 A reference gives xi_d(t) = (x, y, theta, scale) with its first and second time derivatives,
 and the formation template (each robot's offset r_iF). Time t is seconds since the
 trajectory started; t < 0 and t past the end hold the end points.
+
+A `Plan` is everything a run needs before any process starts: the reference, the template,
+the graph and start poses the formation asks for, and notes on what the catalogue did
+(retiming, seeds). Shapes, motions and retiming live in `leader.shapes`, `leader.motions`
+and `leader.feasibility`; `leader.catalog.resolve` builds plans.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -24,7 +28,8 @@ class ReferenceSample:
 
 
 class Reference(Protocol):
-    name: str
+    @property
+    def name(self) -> str: ...
 
     @property
     def duration_s(self) -> float | None:
@@ -58,7 +63,7 @@ class Rotation:
 
     def sample(self, t: float) -> ReferenceSample:
         tt = max(0.0, t if self.duration_s is None else min(t, self.duration_s))
-        moving = 0.0 <= t and (self.duration_s is None or t <= self.duration_s)
+        moving = t >= 0.0 and (self.duration_s is None or t <= self.duration_s)
         rate = self.rate_radps if moving else 0.0
         theta = self.theta0 + self.rate_radps * tt
         return ReferenceSample(
@@ -66,13 +71,13 @@ class Rotation:
         )
 
 
-def circle_offsets(robots: Sequence[str], radius: float) -> dict[str, tuple[float, float]]:
-    """Robots evenly spaced on a circle, the first on the +x axis of the formation frame."""
-    n = len(robots)
-    return {
-        name: (radius * math.cos(2 * math.pi * k / n), radius * math.sin(2 * math.pi * k / n))
-        for k, name in enumerate(robots)
-    }
+@dataclass(frozen=True)
+class SegmentSpan:
+    """Where one segment of a sequence runs, in trajectory time (after any retiming)."""
+
+    kind: str
+    start_s: float
+    end_s: float | None
 
 
 @dataclass(frozen=True)
@@ -86,3 +91,9 @@ class Plan:
     starts: Mapping[str, tuple[float, float, float]] | None = None
     duration_s: float | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
+    # Added by the formation catalogue; defaults keep hand-built plans valid.
+    mode: str = "continuous"
+    steady_after_s: float | None = None
+    retimed_from_s: float | None = None
+    segments: tuple[SegmentSpan, ...] = ()
+    description: str = ""

@@ -12,6 +12,7 @@ import time
 
 from leader.reference import Plan
 from swarm.bus import Bus
+from swarm.geometry import wrap_angle
 from swarm.protocol import Formation, Keys, LeaderState, Status, encode
 from swarm.ticker import Ticker
 
@@ -42,9 +43,7 @@ class LeaderRuntime:
         self.seq = 0
         self._next_formation = 0.0
         self._next_status = 0.0
-        self._formation = Formation(
-            formation=plan.name, version=1, offsets=dict(plan.offsets)
-        )
+        self._formation = Formation(formation=plan.name, version=1, offsets=dict(plan.offsets))
 
     def _on_alive(self, key: str, alive: bool) -> None:
         who = self.keys.last_chunk(key)
@@ -70,7 +69,7 @@ class LeaderRuntime:
             seq=self.seq,
             stamp=time.time(),
             formation=self.plan.name,
-            xi=sample.xi,
+            xi=(sample.xi[0], sample.xi[1], wrap_angle(sample.xi[2]), sample.xi[3]),
             xi_rate=rate,
             xi_accel=accel,
         )

@@ -24,6 +24,11 @@ from collections.abc import Sequence
 Offsets = dict[str, tuple[float, float]]
 
 
+def _clean(v: float) -> float:
+    # cos(pi/2) is 6e-17: print and compare templates as the exact numbers they stand for.
+    return 0.0 if abs(v) < 1e-12 else v
+
+
 def _need_robots(robots: Sequence[str]) -> None:
     if not robots:
         raise ValueError("a formation needs at least one robot")
@@ -37,8 +42,8 @@ def circle(robots: Sequence[str], radius: float, phase: float = 0.0) -> Offsets:
     n = len(robots)
     return {
         name: (
-            radius * math.cos(phase + 2 * math.pi * k / n),
-            radius * math.sin(phase + 2 * math.pi * k / n),
+            _clean(radius * math.cos(phase + 2 * math.pi * k / n)),
+            _clean(radius * math.sin(phase + 2 * math.pi * k / n)),
         )
         for k, name in enumerate(robots)
     }
@@ -61,7 +66,7 @@ def line(
     out: Offsets = {}
     for k, name in enumerate(robots):
         d = (k - (n - 1) / 2) * spacing if first is None else first + k * spacing
-        out[name] = (d * ux, d * uy)
+        out[name] = (_clean(d * ux), _clean(d * uy))
     return out
 
 

@@ -18,7 +18,9 @@ def world(
     starts: Annotated[Path, typer.Option(help="JSON file: robot name -> [x, y, yaw].")],
     bus: Annotated[str, typer.Option(help=BUS_HELP)] = DEFAULT_BUS,
     seed: Annotated[int, typer.Option(help="Seed of the pose noise.")] = 0,
-    mocap: Annotated[str, typer.Option(help="Pose output: direct (bus) or natnet (UDP).")] = "direct",
+    mocap: Annotated[
+        str, typer.Option(help="Pose output: direct (bus) or natnet (UDP).")
+    ] = "direct",
 ) -> None:
     """Integrate every robot of the swarm file and publish poses and ground truth."""
     from sim.world import World
@@ -26,13 +28,16 @@ def world(
 
     try:
         cfg = load_config(config)
-        start_poses = {k: tuple(v) for k, v in json.loads(starts.read_text()).items()}
+        start_poses = {
+            k: (float(v[0]), float(v[1]), float(v[2]))
+            for k, v in json.loads(starts.read_text()).items()
+        }
         missing = [r for r in cfg.robot_names if r not in start_poses]
         if missing:
             raise ConfigError(f"{starts}: no start pose for {missing}")
         profile = parse_bus(bus)
-    except (ConfigError, ValueError, OSError) as exc:
-        typer.echo(f"world: {exc}", err=True)
+    except (ConfigError, ValueError, OSError, LookupError, TypeError) as exc:
+        typer.echo(f"world: bad --config or --starts: {exc}", err=True)
         raise typer.Exit(2) from None
     if mocap != "direct":
         typer.echo(f"world: --mocap {mocap!r} is not available (use direct)", err=True)
@@ -41,7 +46,7 @@ def world(
     async def main(stop: asyncio.Event) -> None:
         b = await open_bus(profile)
         try:
-            await World(b, cfg, start_poses, seed).run(stop)  # type: ignore[arg-type]
+            await World(b, cfg, start_poses, seed).run(stop)
         finally:
             await b.close()
 
@@ -60,15 +65,25 @@ def sim(
         float | None, typer.Option(help="Start of the steady window (default: half the run).")
     ] = None,
     driver: Annotated[str | None, typer.Option(help="Driver back end for every robot.")] = None,
-    mocap: Annotated[str, typer.Option(help="Poses: direct, or natnet through the bridge.")] = "direct",
+    mocap: Annotated[
+        str, typer.Option(help="Poses: direct, or natnet through the bridge.")
+    ] = "direct",
     live: Annotated[bool, typer.Option(help="Print a live status line.")] = True,
 ) -> None:
     """Run a simulated swarm over Zenoh on 127.0.0.1 and write the run folder."""
     from sim.orchestrator import SimError, SimOptions, format_summary, run_sim
 
     opts = SimOptions(
-        robots=robots, formation=formation, config=config, duration_s=duration, seed=seed,
-        rate_hz=rate, out=out, steady_after_s=steady_after, driver=driver, mocap=mocap,
+        robots=robots,
+        formation=formation,
+        config=config,
+        duration_s=duration,
+        seed=seed,
+        rate_hz=rate,
+        out=out,
+        steady_after_s=steady_after,
+        driver=driver,
+        mocap=mocap,
         live=live,
     )
 

@@ -176,8 +176,13 @@ def aggregate_loops(statuses: Mapping[str, Mapping[str, Any]]) -> dict[str, floa
     """Swarm-wide loop figures from each agent's last status: sums, worst percentiles."""
     fields = [s for s in statuses.values() if "ticks" in s]
     if not fields:
-        return {"ticks": 0, "period_p50_ms": 0.0, "period_p99_ms": 0.0,
-                "tick_compute_p99_ms": 0.0, "deadline_misses": 0}
+        return {
+            "ticks": 0,
+            "period_p50_ms": 0.0,
+            "period_p99_ms": 0.0,
+            "tick_compute_p99_ms": 0.0,
+            "deadline_misses": 0,
+        }
     return {
         "ticks": int(sum(f["ticks"] for f in fields)),
         "period_p50_ms": round(float(np.median([f["period_p50_ms"] for f in fields])), 3),

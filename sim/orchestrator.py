@@ -49,6 +49,7 @@ from swarm.protocol import (
 
 STARTUP_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 8.0
+CONTROL_NICE = -10
 
 
 class SimError(RuntimeError):
@@ -93,13 +94,22 @@ def swarm_cmd(*args: str) -> list[str]:
 
 
 class Child:
-    def __init__(self, name: str, argv: list[str], log_dir: Path) -> None:
+    def __init__(self, name: str, argv: list[str], log_dir: Path, nice: int = 0) -> None:
         self.name = name
         self.log_path = log_dir / f"{name}.log"
         self._log = self.log_path.open("w")
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+        def setup() -> None:
+            _die_with_parent()
+            if nice:
+                # Control loops first, as a robot's service unit would run them (Nice=-10);
+                # only root may raise priority, and without it the run goes on as it is.
+                with contextlib.suppress(OSError):
+                    os.nice(nice)
+
         self.proc = subprocess.Popen(
-            argv, stdout=self._log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent, env=env
+            argv, stdout=self._log, stderr=subprocess.STDOUT, preexec_fn=setup, env=env
         )
 
     def alive(self) -> bool:
@@ -145,7 +155,9 @@ class Recorder:
         self.keys = keys
         self.robots = robots
         self.alive: set[str] = set()
-        self.truth: list[tuple[float, dict[str, tuple[float, ...]], dict[str, tuple[float, ...]]]] = []
+        self.truth: list[
+            tuple[float, dict[str, tuple[float, ...]], dict[str, tuple[float, ...]]]
+        ] = []
         self.leader: list[LeaderSample] = []
         self.offsets: dict[str, tuple[float, float]] = {}
         self.commands: dict[str, list[tuple[float, float, float]]] = {r: [] for r in robots}
@@ -286,7 +298,7 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
         if not router.alive():
             raise SimError(f"router exited:\n{router.tail()}")
         bus = await open_bus(BusProfile.local(port))
-        subs = [
+        [
             bus.watch_liveliness(keys.alive("*"), recorder.on_alive),
             bus.subscribe(keys.truth, recorder.on_truth),
             bus.subscribe(keys.leader_state, recorder.on_leader),
@@ -296,16 +308,27 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
         ]
         common = ["--config", str(cfg_path), "--bus", bus_spec]
         world_argv = swarm_cmd(
-            "world", *common, "--starts", str(starts_path), "--seed", str(opts.seed),
-            "--mocap", opts.mocap, *opts.world_args,
+            "world",
+            *common,
+            "--starts",
+            str(starts_path),
+            "--seed",
+            str(opts.seed),
+            "--mocap",
+            opts.mocap,
+            *opts.world_args,
         )
-        children.append(Child("world", world_argv, logs))
+        children.append(Child("world", world_argv, logs, nice=CONTROL_NICE))
         children.append(
-            Child("leader", swarm_cmd("leader", *common, "--formation", opts.formation,
-                                      *opts.leader_args), logs)
+            Child(
+                "leader",
+                swarm_cmd("leader", *common, "--formation", opts.formation, *opts.leader_args),
+                logs,
+            )
         )
         for r in robots:
-            child = Child(r, swarm_cmd("agent", *common, "--robot", r, *opts.agent_args), logs)
+            argv = swarm_cmd("agent", *common, "--robot", r, *opts.agent_args)
+            child = Child(r, argv, logs, nice=CONTROL_NICE)
             children.append(child)
             agents.append(child)
         members = {"world", "leader", *robots}
@@ -341,9 +364,11 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
         if bus is not None:
             with contextlib.suppress(SimError):
                 await _wait_for(
-                    lambda: all(recorder.status.get(r, {}).get("mode") == "stopped"
-                                for r in robots),
-                    2.0, "final agent status",
+                    lambda: all(
+                        recorder.status.get(r, {}).get("mode") == "stopped" for r in robots
+                    ),
+                    2.0,
+                    "final agent status",
                 )
         for c in reversed(children[1:]):
             if c not in agents:

@@ -44,7 +44,8 @@ class Plants:
         for i in range(len(self.names)):
             v, w = self.applied_velocity(*self.commands[i])
             self.applied[i] = (v, w)
-            self.poses[i] = unicycle_step(*self.poses[i], v, w, dt)
+            x, y, theta = self.poses[i]
+            self.poses[i] = unicycle_step(float(x), float(y), float(theta), v, w, dt)
 
 
 def random_starts(

@@ -16,7 +16,16 @@ from typing import Any
 from sim.metrics import SETTLE_TOLERANCE_M, Trace
 
 COLUMNS_PER_ROBOT = (
-    "x", "y", "yaw", "target_x", "target_y", "error", "v", "w", "applied_v", "applied_w",
+    "x",
+    "y",
+    "yaw",
+    "target_x",
+    "target_y",
+    "error",
+    "v",
+    "w",
+    "applied_v",
+    "applied_w",
 )
 
 

@@ -120,11 +120,15 @@ class World:
         if now >= self._next_truth:
             self._next_truth = now + 1.0 / TRUTH_RATE_HZ
             names = self.plants.names
+            poses, applied = self.plants.poses, self.plants.applied
             truth = Truth(
                 stamp=stamp,
-                poses={n: tuple(map(float, self.plants.poses[i])) for i, n in enumerate(names)},  # type: ignore[misc]
+                poses={
+                    n: (float(poses[i, 0]), float(poses[i, 1]), float(poses[i, 2]))
+                    for i, n in enumerate(names)
+                },
                 velocities={
-                    n: tuple(map(float, self.plants.applied[i])) for i, n in enumerate(names)  # type: ignore[misc]
+                    n: (float(applied[i, 0]), float(applied[i, 1])) for i, n in enumerate(names)
                 },
             )
             self.bus.put(self.keys.truth, encode(truth))

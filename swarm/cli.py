@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import logging
 import signal
-import sys
 import threading
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -69,9 +68,7 @@ def router(
             raise typer.Exit(2)
         profile = BusProfile(mode="router", config_file=config)
     else:
-        profile = BusProfile.router(
-            tuple(listen or ["tcp/127.0.0.1:7447"]), tuple(connect or [])
-        )
+        profile = BusProfile.router(tuple(listen or ["tcp/127.0.0.1:7447"]), tuple(connect or []))
     if check:
         typer.echo(json.dumps(dict(profile.json5_items())))
         return
@@ -98,4 +95,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -53,7 +53,7 @@ def reachable(a: FloatArray, sources: Sequence[int]) -> set[int]:
 
 def is_connected(a: FloatArray) -> bool:
     n = a.shape[0]
-    return n == 0 or len(reachable(a, [0])) == n
+    return bool(n == 0 or len(reachable(a, [0])) == n)
 
 
 def algebraic_connectivity(a: FloatArray) -> float:

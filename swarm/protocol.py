@@ -1,7 +1,7 @@
 """Wire protocol v1: key expressions, message models and the msgpack codec.
 
-Every payload is a msgpack map carrying `schema` (the schema version) and `type` (message kind) next to
-the model's fields. Units are SI, angles in radians wrapped to (-pi, pi], the world frame is the
+Every payload is a msgpack map carrying `schema` (the schema version) and `type` (the message
+kind) next to the model's fields. Units are SI, angles in radians wrapped to (-pi, pi], the world frame is the
 floor plane with yaw counter-clockwise from +x. `decode` raises only `ProtocolError`, for any
 payload that is too large, not msgpack, of an unknown version or kind, of the wrong shape, or
 carrying NaN or infinity; receivers count those and drop them. See docs/protocol.md.
@@ -119,7 +119,9 @@ class Status(Message):
     source: Name
     role: Literal["agent", "leader", "world", "mocap", "router", "driver", "sim"]
     stamp: Finite
-    fields: Annotated[dict[Annotated[str, Field(max_length=64)], StatusValue], Field(max_length=256)]
+    fields: Annotated[
+        dict[Annotated[str, Field(max_length=64)], StatusValue], Field(max_length=256)
+    ]
 
 
 class Truth(Message):

@@ -60,7 +60,7 @@ class LoopStats:
         }
 
 
-TickFn = Callable[[float], None | Awaitable[None]]
+TickFn = Callable[[float], Awaitable[None] | None]
 
 
 class Ticker:

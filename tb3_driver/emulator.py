@@ -203,7 +203,8 @@ class OpenCRModel:
 
     def _read(self, params: bytes) -> bytes | None:
         if len(params) != 4:
-            return None  # the slave library drops a READ of the wrong shape unanswered
+            self.counters.ignored += 1  # the slave library drops a malformed READ unanswered
+            return None
         addr, length = struct.unpack("<HH", params)
         if length == 0 or addr + length > TABLE_SIZE:
             return dxl.encode_status(DEVICE_ID, dxl.StatusError.DATA_RANGE)
@@ -347,7 +348,7 @@ class OpenCREmulator:
         self.model = model if model is not None else OpenCRModel(time.monotonic())
         self.tick_s = tick_s
         self.counters = LinkCounters()
-        self._frames: deque[bytes] = deque(maxlen=capture)
+        self._frames: deque[tuple[float, bytes]] = deque(maxlen=capture)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._fault = Fault.NONE
@@ -394,6 +395,10 @@ class OpenCREmulator:
 
     def frames(self) -> list[bytes]:
         """Every instruction frame received, as raw bytes (the last `capture` of them)."""
+        return [raw for _, raw in self.timed_frames()]
+
+    def timed_frames(self) -> list[tuple[float, bytes]]:
+        """The frames with their arrival time (time.monotonic())."""
         with self._lock:
             return list(self._frames)
 
@@ -411,6 +416,7 @@ class OpenCREmulator:
     def _serve(self) -> None:
         parser = dxl.Parser()
         last_rx = time.monotonic()
+        host_present = False
         while not self._stop.is_set():
             readable, _, _ = select.select([self._master], [], [], self.tick_s)
             now = time.monotonic()
@@ -424,10 +430,13 @@ class OpenCREmulator:
                     if exc.errno != errno.EIO:
                         raise
                     # No process has the port open: wait for the next host.
-                    self.counters.host_closed += 1
+                    if host_present:
+                        self.counters.host_closed += 1
+                        host_present = False
                     self._stop.wait(self.tick_s)
                     now = time.monotonic()
             if data:
+                host_present = True
                 last_rx = now
                 for event in parser.feed(data):
                     self._on_event(event, now)
@@ -448,7 +457,7 @@ class OpenCREmulator:
             os.close(self._slave)
             self._slave = None
         with self._lock:
-            self._frames.append(event.raw)
+            self._frames.append((now, event.raw))
             fault = self._fault
             if fault is not Fault.NONE and self._fault_left is not None:
                 self._fault_left -= 1

@@ -145,6 +145,7 @@ class _Link:
         self.packet = PacketHandler(PROTOCOL_VERSION)
         self.retried = 0
         self.transactions = 0
+        self.last_failure = ""
         self._lock_fd: int | None = None
         self._open = False
 
@@ -200,6 +201,13 @@ class _Link:
                 os.close(self._lock_fd)
             self._lock_fd = None
 
+    def _drain(self) -> None:
+        # A reply that comes late would otherwise be taken, by the SDK, as the reply to the
+        # retry (it matches only the ID): give it a moment to arrive, then discard it.
+        time.sleep(0.005)
+        with contextlib.suppress(Exception):
+            self.port.clearPort()
+
     def _reason(self, result: int, error: int) -> str:
         if result != COMM_SUCCESS:
             return str(self.packet.getTxRxResult(result))
@@ -212,13 +220,18 @@ class _Link:
             self.transactions += 1
             if attempt:
                 self.retried += 1
+                self._drain()
             data, result, error = self.packet.readTxRx(self.port, DEVICE_ID, addr, length)
             if result == COMM_SUCCESS and error == 0 and len(data) == length:
                 return bytes(data)
             reason = (
                 self._reason(result, error)
                 if result != COMM_SUCCESS or error
-                else (f"{len(data)} of {length} bytes")
+                else f"{len(data)} of {length} bytes"
+            )
+            self.last_failure = f"reading {what}: {reason}"
+            log.warning(
+                "%s: %s (attempt %d of %d)", self.name, self.last_failure, attempt + 1, attempts
             )
         raise LinkError(f"reading {what} failed {attempts} times: {reason}")
 
@@ -229,10 +242,15 @@ class _Link:
             self.transactions += 1
             if attempt:
                 self.retried += 1
+                self._drain()
             result, error = self.packet.writeTxRx(self.port, DEVICE_ID, addr, len(data), list(data))
             if result == COMM_SUCCESS and error == 0:
                 return
             reason = self._reason(result, error)
+            self.last_failure = f"writing {what}: {reason}"
+            log.warning(
+                "%s: %s (attempt %d of %d)", self.name, self.last_failure, attempt + 1, attempts
+            )
         raise LinkError(f"writing {what} failed {attempts} times: {reason}")
 
 
@@ -344,6 +362,7 @@ class SerialDriver:
             link.open()
             self._info = self._identify(link)
             heartbeat = self._await_host(link)
+            self._sample(link)
             ready = True
             report(None)
             self._serve(link, heartbeat)
@@ -462,7 +481,7 @@ class SerialDriver:
         sample = 1.0 / self.settings.telemetry_hz
         now = time.monotonic()
         next_beat = now + beat
-        next_sample = now
+        next_sample = now + sample
         last_command_write = 0.0
         while True:
             wait = max(0.0, min(next_beat, next_sample) - time.monotonic())
@@ -490,9 +509,12 @@ class SerialDriver:
                     self._write_command(link)
                     last_command_write = time.monotonic()
             if now >= next_sample:
-                block = link.read(TELEMETRY_ADDR, TELEMETRY_LEN, "telemetry")
-                self._update_telemetry(decode_telemetry(block), link)
+                self._sample(link)
                 next_sample = max(next_sample + sample, now)
+
+    def _sample(self, link: _Link) -> None:
+        block = link.read(TELEMETRY_ADDR, TELEMETRY_LEN, "telemetry")
+        self._update_telemetry(decode_telemetry(block), link)
 
     def _write_command(self, link: _Link) -> None:
         v, w = self._command
@@ -519,6 +541,7 @@ class SerialDriver:
             "cmd_w": raw.cmd_angular / 100.0,
             "transactions": link.transactions,
             "retries": link.retried,
+            "last_failure": link.last_failure,
             "clamped": self.clamped,
         }
         self._telemetry = Telemetry(

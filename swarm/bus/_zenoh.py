@@ -10,6 +10,7 @@ instead of vanishing inside Zenoh's thread.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import threading
 from collections import deque
@@ -51,10 +52,9 @@ class _Inbox:
             if self._wake_pending:
                 return
             self._wake_pending = True
-        try:
+        # RuntimeError: the loop closed while Zenoh still had samples in flight.
+        with contextlib.suppress(RuntimeError):
             self._loop.call_soon_threadsafe(self._drain)
-        except RuntimeError:  # the loop closed while Zenoh still had samples in flight
-            pass
 
     def _drain(self) -> None:
         with self._lock:
@@ -151,4 +151,4 @@ def run_router(profile: BusProfile, stop: threading.Event) -> None:
     try:
         stop.wait()
     finally:
-        session.close()
+        session.close()  # type: ignore[no-untyped-call]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import struct
 
@@ -15,18 +16,20 @@ HEADER = bytes.fromhex("00010000")
 
 # Twist(linear.x=0.1, angular.z=0.5): header, then six little-endian float64s.
 TWIST_0_1_0_5 = bytes.fromhex(
-    "00010000"
-    "9a9999999999b93f" + "00" * 8 + "00" * 8 + "00" * 8 + "00" * 8 + "000000000000e03f"
+    "000100009a9999999999b93f" + "00" * 8 + "00" * 8 + "00" * 8 + "00" * 8 + "000000000000e03f"
 )
 
 # TwistStamped: sec=1700000000, nanosec=123, frame_id "base_link" (length 10 with NUL, 22
 # bytes of header so far, 2 of padding to align the first float64 on 8), then the Twist.
-TWIST_STAMPED_BASE_LINK = bytes.fromhex(
-    "00010000"
-    "00f15365"  # sec 1700000000
-    "7b000000"  # nanosec 123
-    "0a000000" + b"base_link\x00".hex() + "0000"
-) + TWIST_0_1_0_5[4:]
+TWIST_STAMPED_BASE_LINK = (
+    bytes.fromhex(
+        "00010000"
+        "00f15365"  # sec 1700000000
+        "7b000000"  # nanosec 123
+        "0a000000" + b"base_link\x00".hex() + "0000"
+    )
+    + TWIST_0_1_0_5[4:]
+)
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 names = st.text(st.characters(blacklist_characters="\x00", codec="utf-8"), max_size=40)
@@ -68,9 +71,7 @@ def test_twist_round_trip(lx: float, ly: float, lz: float, ax: float, ay: float,
     assert cdr.decode_twist(cdr.encode_twist(twist)) == twist
 
 
-@given(
-    st.integers(-(2**31), 2**31 - 1), st.integers(0, 10**9 - 1), names, finite, finite
-)
+@given(st.integers(-(2**31), 2**31 - 1), st.integers(0, 10**9 - 1), names, finite, finite)
 def test_twist_stamped_round_trip(sec: int, nanosec: int, frame: str, v: float, w: float) -> None:
     msg = cdr.TwistStamped(cdr.Header(cdr.Time(sec, nanosec), frame), cdr.Twist.planar(v, w))
     data = cdr.encode_twist_stamped(msg)
@@ -79,7 +80,9 @@ def test_twist_stamped_round_trip(sec: int, nanosec: int, frame: str, v: float, 
 
 
 @given(names, names, finite, finite, finite, finite)
-def test_odometry_round_trip(frame: str, child: str, x: float, y: float, qz: float, v: float) -> None:
+def test_odometry_round_trip(
+    frame: str, child: str, x: float, y: float, qz: float, v: float
+) -> None:
     msg = cdr.Odometry(
         cdr.Header(cdr.Time(5, 6), frame),
         child,
@@ -147,10 +150,8 @@ def test_encoding_refuses_what_no_robot_should_get() -> None:
 @given(st.binary(max_size=200))
 def test_any_bytes_decode_or_raise_cdr_error(data: bytes) -> None:
     for decode in (cdr.decode_twist, cdr.decode_twist_stamped, cdr.decode_odometry):
-        try:
+        with contextlib.suppress(cdr.CdrError):
             decode(HEADER + data)
-        except cdr.CdrError:
-            pass
 
 
 class TestAgreesWithCycloneDds:

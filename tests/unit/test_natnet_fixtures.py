@@ -1,4 +1,4 @@
-"""Every real Motive capture decodes to the values its README (and OptiTrack's SampleClient) gives."""
+"""Every real Motive capture decodes to the values its README (from OptiTrack's samples) gives."""
 
 from __future__ import annotations
 
@@ -155,8 +155,11 @@ def test_frame_269007_occluded() -> None:
 
 @pytest.mark.parametrize(
     ("motive", "version", "frames"),
-    [("1.5.0", (2, 5), (92881, 92882)), ("1.7.2", (2, 7), (411213, 411214)),
-     ("1.9.0", (2, 9), (11823217, 11823218))],
+    [
+        ("1.5.0", (2, 5), (92881, 92882)),
+        ("1.7.2", (2, 7), (411213, 411214)),
+        ("1.9.0", (2, 9), (11823217, 11823218)),
+    ],
 )
 def test_natnet2_server_info_and_frames(
     motive: str, version: tuple[int, int], frames: tuple[int, int]
@@ -211,13 +214,16 @@ def test_wrong_version_is_an_error_not_shifted_counts(version: str) -> None:
 
 @pytest.mark.parametrize(
     ("name", "version"),
-    [("natnet3/mocapframe_packet_v3.bin", (3, 0)),
-     ("natnet3/mocapframe_packet_occluded_v3.bin", (3, 0)),
-     ("natnet3/modeldef_packet_v3.bin", (3, 0)), ("natnet3/connect_packet_v3.bin", (3, 0)),
-     ("natnet3/echoresponse_packet_v3.bin", (3, 0)),
-     ("natnet2/frame-motive-1.5.0-001.bin", (2, 5)),
-     ("natnet2/frame-motive-1.7.2-002.bin", (2, 7)),
-     ("natnet2/frame-motive-1.9.0-001.bin", (2, 9))],
+    [
+        ("natnet3/mocapframe_packet_v3.bin", (3, 0)),
+        ("natnet3/mocapframe_packet_occluded_v3.bin", (3, 0)),
+        ("natnet3/modeldef_packet_v3.bin", (3, 0)),
+        ("natnet3/connect_packet_v3.bin", (3, 0)),
+        ("natnet3/echoresponse_packet_v3.bin", (3, 0)),
+        ("natnet2/frame-motive-1.5.0-001.bin", (2, 5)),
+        ("natnet2/frame-motive-1.7.2-002.bin", (2, 7)),
+        ("natnet2/frame-motive-1.9.0-001.bin", (2, 9)),
+    ],
 )
 def test_reencoding_a_capture_gives_its_bytes_back(name: str, version: tuple[int, int]) -> None:
     data = load(name)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -51,6 +53,7 @@ from mocap_bridge.natnet import (
     encode_packet,
 )
 
+T = TypeVar("T")
 VERSIONS = [
     NatNetVersion.parse(v)
     for v in ("2.5", "2.6", "2.7", "2.9", "2.11", "3.0", "3.1", "4.0", "4.1", "4.2")
@@ -64,13 +67,11 @@ u32 = st.integers(0, 2**32 - 1)
 u64 = st.integers(0, 2**64 - 1)
 vec3 = st.tuples(f32, f32, f32)
 quat = st.tuples(f32, f32, f32, f32)
-name = st.text(
-    st.characters(blacklist_categories=("Cs",), blacklist_characters="\0"), max_size=12
-)
+name = st.text(st.characters(exclude_categories=["Cs"], exclude_characters="\0"), max_size=12)
 version4 = st.tuples(*[st.integers(0, 255)] * 4)
 
 
-def small(elements: st.SearchStrategy[object], n: int = 3) -> st.SearchStrategy[tuple[object, ...]]:
+def small(elements: st.SearchStrategy[T], n: int = 3) -> st.SearchStrategy[tuple[T, ...]]:
     return st.lists(elements, max_size=n).map(tuple)
 
 

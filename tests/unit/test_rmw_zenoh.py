@@ -31,8 +31,15 @@ def test_names_on_each_middleware(namespace: str, topic: str, name: str) -> None
 
 @pytest.mark.parametrize(
     ("namespace", "topic"),
-    [("", ""), ("1robot", "cmd_vel"), ("tb3 1", "cmd_vel"), ("a//b", "cmd_vel"), ("", "~/x"),
-     ("", "cmd-vel"), ("{ns}", "cmd_vel")],
+    [
+        ("", ""),
+        ("1robot", "cmd_vel"),
+        ("tb3 1", "cmd_vel"),
+        ("a//b", "cmd_vel"),
+        ("", "~/x"),
+        ("", "cmd-vel"),
+        ("{ns}", "cmd_vel"),
+    ],
 )
 def test_names_ros_2_would_refuse(namespace: str, topic: str) -> None:
     with pytest.raises(rz.RosNameError):
@@ -100,7 +107,9 @@ def test_attachment_negative_values_are_twos_complement() -> None:
 
 
 @given(
-    st.integers(-(2**63), 2**63 - 1), st.integers(-(2**63), 2**63 - 1), st.binary(min_size=16, max_size=16)
+    st.integers(-(2**63), 2**63 - 1),
+    st.integers(-(2**63), 2**63 - 1),
+    st.binary(min_size=16, max_size=16),
 )
 def test_attachment_round_trip(seq: int, stamp: int, gid: bytes) -> None:
     att = rz.Attachment(seq, stamp, gid)

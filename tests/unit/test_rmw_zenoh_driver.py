@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from collections.abc import Awaitable, Callable
+from collections.abc import Callable, Coroutine
 from typing import Any
 
 import pytest
@@ -39,8 +39,8 @@ async def until(condition: Callable[[], bool], what: str, timeout: float = 3.0) 
         await asyncio.sleep(0.005)
 
 
-def run(coro: Callable[[], Awaitable[None]]) -> None:
-    asyncio.run(coro())  # type: ignore[arg-type]
+def run(body: Callable[[], Coroutine[Any, Any, None]]) -> None:
+    asyncio.run(body())
 
 
 def odometry_bytes(x: float, y: float, yaw: float, v: float = 0.0, w: float = 0.0) -> bytes:
@@ -70,8 +70,10 @@ def test_bridge_publishes_plain_twist_on_namespace_key_without_attachment() -> N
         driver = make({"namespace": "tb3_1"}, bus)
         await driver.start()
         driver.send(0.1, 0.5)
-        await until(lambda: any(p[1] == cdr.encode_twist(cdr.Twist.planar(0.1, 0.5))
-                                for p in bus.puts), "the command")
+        await until(
+            lambda: any(p[1] == cdr.encode_twist(cdr.Twist.planar(0.1, 0.5)) for p in bus.puts),
+            "the command",
+        )
         await driver.stop()
         assert {key for key, _, _ in bus.puts} == {"tb3_1/cmd_vel"}
         assert all(att is None for _, _, att in bus.puts)

@@ -1,0 +1,63 @@
+"""The real Zenoh bus on loopback: delivery on the loop thread, liveliness, bad handlers."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+
+import pytest
+
+from swarm.bus import BusProfile, open_bus
+
+pytestmark = pytest.mark.integration
+
+
+async def _wait(cond, timeout: float = 10.0) -> None:  # type: ignore[no-untyped-def]
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while not cond():
+        assert loop.time() < deadline, "condition not met in time"
+        await asyncio.sleep(0.01)
+
+
+def test_pubsub_and_liveliness_over_a_router(router_port: int) -> None:
+    async def main() -> None:
+        a = await open_bus(BusProfile.local(router_port))
+        b = await open_bus(BusProfile.local(router_port))
+        got: list[tuple[str, bytes, int]] = []
+        members: dict[str, bool] = {}
+        b.subscribe("t/**", lambda k, p: got.append((k, p, threading.get_ident())))
+        b.watch_liveliness("alive/*", lambda k, alive: members.__setitem__(k, alive))
+        token = a.declare_token("alive/a")
+        await _wait(lambda: members.get("alive/a") is True)
+        for i in range(100):
+            a.put(f"t/{i % 3}", bytes([i]))
+        await _wait(lambda: len(got) == 100)
+        assert {g[2] for g in got} == {threading.get_ident()}, "handlers must run on the loop"
+        assert [g[1][0] for g in got] == list(range(100))
+        token.close()
+        await _wait(lambda: members.get("alive/a") is False)
+        await a.close()
+        await b.close()
+
+    asyncio.run(main())
+
+
+def test_a_failing_handler_is_counted_and_delivery_goes_on(router_port: int) -> None:
+    async def main() -> None:
+        a = await open_bus(BusProfile.local(router_port))
+        b = await open_bus(BusProfile.local(router_port))
+        good: list[bytes] = []
+
+        def bad(key: str, payload: bytes) -> None:
+            raise RuntimeError("boom")
+
+        b.subscribe("x", bad)
+        b.subscribe("x", lambda k, p: good.append(p))
+        await asyncio.sleep(0)  # let the declarations reach the router before publishing
+        await _wait(lambda: (a.put("x", b"1") or True) and len(good) > 0)
+        assert b.handler_errors >= 1
+        await a.close()
+        await b.close()
+
+    asyncio.run(main())
