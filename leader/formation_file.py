@@ -72,6 +72,8 @@ class _Model(BaseModel):
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
+# A start at full rate is an acceleration step; half a second is the shortest ramp we take.
+Ramp = Annotated[float, Field(ge=0.5)]
 Point = tuple[float, float]
 
 
@@ -125,7 +127,7 @@ class _Turning(_Model):
     rate_deg_s: float
     duration_s: Positive | None = None
     turn_deg: float | None = None
-    ramp_s: NonNegative = DEFAULT_RAMP_S
+    ramp_s: Ramp = DEFAULT_RAMP_S
     step_period_s: Positive | None = None
 
     @model_validator(mode="after")
@@ -182,7 +184,7 @@ class PathSegment(_Model):
     points: Annotated[list[Point], Field(min_length=1)]
     speed_mps: Positive
     heading: Literal["fixed", "tangent"] = "fixed"
-    ramp_s: NonNegative = DEFAULT_RAMP_S
+    ramp_s: Ramp = DEFAULT_RAMP_S
     step_period_s: Positive | None = None
 
 

@@ -305,7 +305,8 @@ class RampClock:
     """u' rises from 0 to 1 over `ramp` seconds along the quintic smoothstep, cruises at 1,
     and falls back to 0 over the last `ramp` seconds; duration = length + ramp, so the whole
     length is covered (each ramp loses ramp/2 of progress). A ramp longer than the length is
-    shortened to it. Infinite length: ramp up, then cruise for ever."""
+    shortened to it. Infinite length: ramp up, then cruise for ever. A zero ramp starts at
+    full rate: an acceleration step that no retiming can smooth away."""
 
     length: float
     ramp: float

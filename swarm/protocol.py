@@ -1,10 +1,11 @@
 """Wire protocol v1: key expressions, message models and the msgpack codec.
 
 Every payload is a msgpack map carrying `schema` (the schema version) and `type` (the message
-kind) next to the model's fields. Units are SI, angles in radians wrapped to (-pi, pi], the world frame is the
-floor plane with yaw counter-clockwise from +x. `decode` raises only `ProtocolError`, for any
-payload that is too large, not msgpack, of an unknown version or kind, of the wrong shape, or
-carrying NaN or infinity; receivers count those and drop them. See docs/protocol.md.
+kind) next to the model's fields. Units are SI, angles in radians wrapped to (-pi, pi], the
+world frame is the floor plane with yaw counter-clockwise from +x. `decode` raises only
+`ProtocolError`, for any payload that is too large, not msgpack, of an unknown version or kind,
+of the wrong shape, or carrying NaN or infinity; receivers count those and drop them. See
+docs/protocol.md.
 """
 
 from __future__ import annotations

@@ -100,7 +100,8 @@ def motions(draw: st.DrawFn) -> tuple[object, object, Vec4]:
     start = draw(pose)
     kind = draw(st.sampled_from(["orbit", "spiral", "flower", "move", "path"]))
     length = draw(st.floats(1.0, 20.0))
-    ramp = draw(st.floats(0.0, 3.0))
+    # A zero ramp starts at full rate: an acceleration step no retiming can remove.
+    ramp = draw(st.floats(0.5, 3.0))
     if kind in ("orbit", "spiral"):
         center = start[:2] if draw(st.booleans()) else draw(
             st.tuples(st.floats(-1, 1), st.floats(-1, 1)))
@@ -127,7 +128,7 @@ def motions(draw: st.DrawFn) -> tuple[object, object, Vec4]:
     return path, RampClock(path.length, ramp), start
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(offset_lists, motions())
 def test_retiming_keeps_every_robot_within_the_limits(
     points: list[tuple[float, float]], motion: tuple[object, object, Vec4]
