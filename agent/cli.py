@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from swarm.config import ConfigError, load_config
+from swarm.config import ConfigError, load_config, parse_config
 from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
 
 
@@ -23,6 +23,9 @@ def agent(
         str | None, typer.Option(help="Override the robot's driver back end.")
     ] = None,
     check: Annotated[bool, typer.Option(help="Validate everything and exit.")] = False,
+    fault_injection: Annotated[
+        bool, typer.Option(hidden=True, help="Obey the sim's partition faults (tests only).")
+    ] = False,
 ) -> None:
     """Run the formation controller of one robot until SIGINT/SIGTERM; the robot stops on exit."""
     from tb3_driver.base import DriverError, Watchdog, load_driver
@@ -30,8 +33,9 @@ def agent(
     try:
         cfg = load_config(config)
         if rate is not None:
-            control = cfg.control.model_copy(update={"rate_hz": rate})
-            cfg = type(cfg).model_validate({**cfg.model_dump(), "control": control.model_dump()})
+            data = cfg.model_dump()
+            data["control"]["rate_hz"] = rate
+            cfg = parse_config(data, str(config))
         me = cfg.robot(robot)
         factory = load_driver(driver or me.driver)
         profile = parse_bus(bus)
@@ -43,10 +47,13 @@ def agent(
         return
 
     from agent.runtime import AgentRuntime
-    from swarm.bus import open_bus
+    from swarm.bus import Bus, FaultyBus, open_bus
+    from swarm.protocol import Keys
 
     async def main(stop: asyncio.Event) -> None:
-        b = await open_bus(profile)
+        b: Bus = await open_bus(profile)
+        if fault_injection:
+            b = FaultyBus(b, Keys(cfg.name).fault(robot))
         try:
             options = {"swarm": cfg.name, **me.driver_options}
             drv = Watchdog(factory(robot, options, b), cfg.timeouts.watchdog_s)

@@ -18,6 +18,7 @@ import numpy as np
 
 from agent.consensus import Neighbour, consensus_step
 from agent.formation import frame_for, target
+from agent.membership import informed_set
 from agent.tracking import MoveToPoseGains, TrackerState, TrackGains, limit, move_to_pose, track
 from swarm.bus import Bus
 from swarm.config import SwarmConfig
@@ -37,6 +38,8 @@ from swarm.ticker import Ticker
 from tb3_driver.base import Driver
 
 STATUS_PERIOD_S = 0.5
+# A configured robot never seen alive this long after start counts as gone (for failover).
+MEMBERSHIP_GRACE_S = 5.0
 M = TypeVar("M", bound=Message)
 
 
@@ -51,6 +54,7 @@ class Counters:
     rejected: int = 0
     stale: int = 0
     spoofed: int = 0
+    failovers: int = 0
     by_key: dict[str, int] = field(default_factory=dict)
 
 
@@ -62,6 +66,9 @@ class AgentRuntime:
         self.driver = driver
         self.keys = Keys(config.name)
         self.informed = config.is_informed(robot)
+        self.departed: set[str] = set()
+        self.seen: set[str] = {robot}
+        self._started_at: float | None = None
         self.neighbours = config.neighbours_of(robot)
         self.ticker = Ticker(config.control.rate_hz)
         self.dt = 1.0 / config.control.rate_hz
@@ -167,9 +174,28 @@ class AgentRuntime:
         who = self.keys.last_chunk(key)
         if alive:
             self.alive.add(who)
+            self.seen.add(who)
+            self.departed.discard(who)
         else:
             self.alive.discard(who)
+            self.departed.add(who)
             self.states.pop(who, None)
+        self._update_informed()
+
+    def _update_informed(self) -> None:
+        names = self.cfg.robot_names
+        gone = set(self.departed)
+        assert self._started_at is not None
+        if self._now() - self._started_at > MEMBERSHIP_GRACE_S:
+            gone |= set(names) - self.seen
+        gone.discard(self.robot)
+        alive = [n for n in names if n not in gone]
+        now_informed = self.robot in informed_set(
+            names, self.cfg.adjacency, self.cfg.graph.informed, alive
+        )
+        if now_informed != self.informed:
+            self.informed = now_informed
+            self.counters.failovers += 1
 
     # ---- the control tick ----
 
@@ -284,6 +310,7 @@ class AgentRuntime:
             self.bus.put(self.keys.state(self.robot), encode(state))
         if now >= self._next_status:
             self._next_status = now + STATUS_PERIOD_S
+            self._update_informed()  # also catches robots that never showed up
             self.publish_status(now)
 
     def status_fields(self, now: float) -> dict[str, float | int | bool | str]:
@@ -298,6 +325,7 @@ class AgentRuntime:
             "rejected": self.counters.rejected,
             "stale": self.counters.stale,
             "spoofed": self.counters.spoofed,
+            "failovers": self.counters.failovers,
             "v": self.command[0],
             "w": self.command[1],
             **self.ticker.stats.as_fields(),
@@ -315,6 +343,7 @@ class AgentRuntime:
 
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
+        self._started_at = self._now()
         k = self.keys
         subs = [
             self.bus.subscribe(k.pose(self.robot), self.on_pose),
@@ -322,8 +351,8 @@ class AgentRuntime:
             self.bus.watch_liveliness(k.alive("*"), self.on_alive),
         ]
         subs += [self.bus.subscribe(k.state(n), self.on_state) for n in self.neighbours]
-        if self.informed:
-            subs.append(self.bus.subscribe(k.leader_state, self.on_leader))
+        # Every agent listens to the leader: failover may make any of them informed.
+        subs.append(self.bus.subscribe(k.leader_state, self.on_leader))
         await self.driver.start()
         token = self.bus.declare_token(k.alive(self.robot))
         try:

@@ -100,4 +100,3 @@ def resolve(spec: str, robots: Sequence[str], mode: str | None = None) -> Plan:
             f"unknown formation {spec!r}: not a built-in ({known}) nor a formation file"
         )
     return build_plan(load_formation_file(path), robots, mode)
-

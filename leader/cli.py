@@ -46,9 +46,7 @@ def describe(plan: Plan) -> dict[str, object]:
     }
 
 
-def _load(
-    config: Path, formation: str, mode: ModeChoice | None = None
-) -> tuple[SwarmConfig, Plan]:
+def _load(config: Path, formation: str, mode: ModeChoice | None = None) -> tuple[SwarmConfig, Plan]:
     try:
         cfg = load_config(config)
         plan = resolve(formation, cfg.robot_names, mode.value if mode else None)
@@ -125,9 +123,11 @@ def formations(
 ) -> None:
     """List the built-in and shipped formations with their (retimed) durations and notes."""
     try:
-        names = load_config(config).robot_names if config else [
-            r["name"] for r in default_config(robots)["robots"]
-        ]
+        names = (
+            load_config(config).robot_names
+            if config
+            else [r["name"] for r in default_config(robots)["robots"]]
+        )
     except ConfigError as exc:
         typer.echo(str(exc), err=True)
         raise typer.Exit(2) from None

@@ -4,7 +4,8 @@ Theory of operation. Robot i's target is p_i(t) = c + s R(theta) r_iF; its veloc
 acceleration follow from xi's rate and accel (the same formulas the agents use). A Burger
 driving along that path forward needs
 
-    v = |p'|,   w = (p' x p'') / |p'|^2      (the heading rate of the path),
+    v = |p'|,   w = (p' x p'') / (|p'|^2 + v0^2)   (the heading rate of the path; v0 = 0.1 mm/s
+                                                 only keeps a target at rest from asking for it),
     wheel rim speed |v| + |w| * b <= 0.21 m/s  (b = half the wheel separation, 0.080 m),
 
 and we also bound the target's acceleration |p''| and the heading acceleration dw/dt.
@@ -46,7 +47,7 @@ CHECK_STEP_S = 0.01
 SMOOTH_S = 0.25
 MIN_RATE = 1e-4
 MAX_ROUNDS = 15
-_STILL_MPS = 1e-6
+_STILL_MPS = 1e-4
 
 
 @dataclass(frozen=True)
@@ -62,8 +63,7 @@ class Limits:
     margin: float = 0.8
 
     def __post_init__(self) -> None:
-        for name in ("max_wheel_mps", "half_track_m", "max_accel_mps2",
-                     "max_angular_accel_radps2"):
+        for name in ("max_wheel_mps", "half_track_m", "max_accel_mps2", "max_angular_accel_radps2"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"limits.{name} must be > 0")
         if not 0 < self.margin <= 1:
@@ -76,6 +76,7 @@ class Kinematics:
 
     t: FloatArray
     position: FloatArray  # (n, robots, 2)
+    velocity: FloatArray  # (n, robots, 2)
     speed: FloatArray
     turn_rate: FloatArray
     wheel: FloatArray
@@ -98,13 +99,14 @@ def robot_kinematics(jet: Jet, t: FloatArray, offsets: FloatArray, half_track: f
     ax = r2[:, 0:1] + s2 * rx + (2 * s1 * th1 + s * th2) * jx - s * th1**2 * rx
     ay = r2[:, 1:2] + s2 * ry + (2 * s1 * th1 + s * th2) * jy - s * th1**2 * ry
     speed = np.hypot(vx, vy)
-    sq = speed * speed
-    moving = speed > _STILL_MPS
-    turn = np.divide(vx * ay - vy * ax, sq, out=np.zeros_like(sq), where=moving)
+    # Regularised so that a target creeping at micrometres per second (a robot next to the
+    # rotation centre) asks for no turning: there the heading is no requirement at all.
+    turn = (vx * ay - vy * ax) / (speed * speed + _STILL_MPS**2)
     ang = np.gradient(turn, t, axis=0) if len(t) > 1 else np.zeros_like(turn)
     return Kinematics(
         t=t,
         position=np.stack([px, py], axis=-1),
+        velocity=np.stack([vx, vy], axis=-1),
         speed=speed,
         turn_rate=turn,
         wheel=speed + half_track * np.abs(turn),
@@ -282,12 +284,14 @@ def retime(
     def safe_div(num: float, den: FloatArray) -> FloatArray:
         return np.divide(num, den, out=np.full_like(den, big), where=den > 1e-12)
 
-    cap = np.minimum.reduce([
-        np.ones_like(tau),
-        safe_div(m * limits.max_wheel_mps, need_v) ** 2,
-        safe_div(m * limits.max_accel_mps2 / 2, need_a),
-        safe_div(m * limits.max_angular_accel_radps2 / 2, need_w),
-    ])
+    cap = np.minimum.reduce(
+        [
+            np.ones_like(tau),
+            safe_div(m * limits.max_wheel_mps, need_v) ** 2,
+            safe_div(m * limits.max_accel_mps2 / 2, need_a),
+            safe_div(m * limits.max_angular_accel_radps2 / 2, need_w),
+        ]
+    )
     slope = np.minimum(
         safe_div(m * limits.max_accel_mps2, speed_max),
         safe_div(m * limits.max_angular_accel_radps2, turn_max),
@@ -311,11 +315,13 @@ def retime(
         warp = TimeWarp(name, reference, sigma, duration)
         check = kinematics(warp, offsets, duration, limits)
         after = peaks_of(check, robots, limits)
-        over = np.maximum.reduce([
-            np.max(check.wheel, axis=1) / limits.max_wheel_mps,
-            np.max(check.accel, axis=1) / limits.max_accel_mps2,
-            np.max(np.abs(check.angular_accel), axis=1) / limits.max_angular_accel_radps2,
-        ])
+        over = np.maximum.reduce(
+            [
+                np.max(check.wheel, axis=1) / limits.max_wheel_mps,
+                np.max(check.accel, axis=1) / limits.max_accel_mps2,
+                np.max(np.abs(check.angular_accel), axis=1) / limits.max_angular_accel_radps2,
+            ]
+        )
         bad = over > m + CHECK_TOLERANCE
         if not np.any(bad):
             ok = True

@@ -95,9 +95,7 @@ class OffsetsTemplate(_Model):
     points: Annotated[list[Point], Field(min_length=1)]
 
 
-Template = Annotated[
-    CircleTemplate | LineTemplate | OffsetsTemplate, Field(discriminator="shape")
-]
+Template = Annotated[CircleTemplate | LineTemplate | OffsetsTemplate, Field(discriminator="shape")]
 
 
 class StartPose(_Model):
@@ -136,8 +134,9 @@ class _Turning(_Model):
             raise ValueError("rate_deg_s must not be 0")
         if (self.duration_s is None) == (self.turn_deg is None):
             raise ValueError("give exactly one of duration_s or turn_deg")
-        if self.turn_deg is not None and (self.turn_deg == 0 or
-                                          (self.turn_deg > 0) != (self.rate_deg_s > 0)):
+        if self.turn_deg is not None and (
+            self.turn_deg == 0 or (self.turn_deg > 0) != (self.rate_deg_s > 0)
+        ):
             raise ValueError("turn_deg must be non-zero and have the sign of rate_deg_s")
         return self
 
@@ -300,8 +299,9 @@ def _template(spec: FormationFile, robots: Sequence[str]) -> shapes.Offsets:
         raise FormationError(f"template: {exc}") from None
 
 
-def _with(xi: Vec4, x: float | None, y: float | None, theta: float | None,
-          scale: float | None) -> Vec4:
+def _with(
+    xi: Vec4, x: float | None, y: float | None, theta: float | None, scale: float | None
+) -> Vec4:
     return (
         xi[0] if x is None else x,
         xi[1] if y is None else y,
@@ -346,8 +346,9 @@ def _segments(
             petals = seg.petals or n_robots
             # Step mode is the report's scheme, with the exact |sin| of eq. 4.2.
             soft = 0.0 if step else seg.softness
-            path = Flower(cur, math.radians(seg.rate_deg_s), petals, seg.base, seg.amplitude,
-                          soft, length)
+            path = Flower(
+                cur, math.radians(seg.rate_deg_s), petals, seg.base, seg.amplitude, soft, length
+            )
             want = path.scale_at(cur[2])
             if not step and abs(want - cur[3]) > 1e-6:
                 raise FormationError(
@@ -386,9 +387,7 @@ def _resolve_graph(
     informed_idx = list(range(n)) if g.informed == "all" else [i - 1 for i in g.informed]
     for i in informed_idx:
         if i >= n:
-            raise FormationError(
-                f"graph.informed: agent {i + 1} does not exist with {n} robots"
-            )
+            raise FormationError(f"graph.informed: agent {i + 1} does not exist with {n} robots")
     informed = [robots[i] for i in sorted(set(informed_idx))]
 
     def cut_off(edges: Sequence[tuple[int, int]]) -> list[int]:
@@ -449,15 +448,10 @@ def _starts(
     if st.kind == "explicit":
         assert st.points is not None
         if len(st.points) != len(robots):
-            raise FormationError(
-                f"starts.points: {len(st.points)} given for {len(robots)} robots"
-            )
-        return {r: (p[0], p[1], math.radians(p[2])) for r, p in zip(robots, st.points,
-                                                                    strict=True)}
+            raise FormationError(f"starts.points: {len(st.points)} given for {len(robots)} robots")
+        return {r: (p[0], p[1], math.radians(p[2])) for r, p in zip(robots, st.points, strict=True)}
     kin = kinematics(reference, offsets, duration)
-    pos = kin.position
-    # Velocities by finite differences of the dense target positions: enough for a heading.
-    vel = np.gradient(pos, kin.t, axis=0)
+    pos, vel = kin.position, kin.velocity
     at_end = st.kind == "final"
     row = -1 if at_end else 0
     out: dict[str, tuple[float, float, float]] = {}
@@ -547,9 +541,7 @@ def build_plan(spec: FormationFile, robots: Sequence[str], mode: str | None = No
             rt = retime(name, continuous, offsets, limits)
             reference = rt.reference
             after = rt.after
-            for seg, spec_seg, t0 in zip(
-                cont_segs, spec.segment, continuous.starts, strict=True
-            ):
+            for seg, spec_seg, t0 in zip(cont_segs, spec.segment, continuous.starts, strict=True):
                 d = seg.duration_s or 0.0
                 a, b = rt.retimed(t0), rt.retimed(t0 + d)
                 spans.append(SegmentSpan(seg.kind, a, b))

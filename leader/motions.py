@@ -189,7 +189,7 @@ class Flower:
         theta = self.start[THETA] + w * u
         z = np.sin(n * theta)
         z1 = n * w * np.cos(n * theta)
-        z2 = -(n * w) ** 2 * z
+        z2 = -((n * w) ** 2) * z
         a, a1, a2 = soft_abs(z, self.softness)
         v[:, X], v[:, Y] = self.start[X], self.start[Y]
         v[:, THETA], d1[:, THETA] = theta, w
@@ -404,8 +404,15 @@ class Segment:
         return d if math.isfinite(d) else None
 
     @property
+    def name(self) -> str:
+        return self.kind
+
+    @property
     def moves(self) -> bool:
         return not isinstance(self.path, Still)
+
+    def sample(self, t: float) -> ReferenceSample:
+        return self.sample_many(np.array([t])).row(0)
 
     def sample_many(self, t: FloatArray) -> Jet:
         u, u1, u2 = self.clock(np.asarray(t, dtype=np.float64))

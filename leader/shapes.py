@@ -81,6 +81,4 @@ def explicit(robots: Sequence[str], points: Sequence[tuple[float, float]]) -> Of
 def min_separation(offsets: Offsets) -> float:
     """Smallest distance between two template points (inf for a single robot)."""
     pts = list(offsets.values())
-    return min(
-        (math.dist(a, b) for a, b in itertools.combinations(pts, 2)), default=math.inf
-    )
+    return min((math.dist(a, b) for a, b in itertools.combinations(pts, 2)), default=math.inf)

@@ -18,11 +18,19 @@ def world(
     starts: Annotated[Path, typer.Option(help="JSON file: robot name -> [x, y, yaw].")],
     bus: Annotated[str, typer.Option(help=BUS_HELP)] = DEFAULT_BUS,
     seed: Annotated[int, typer.Option(help="Seed of the pose noise.")] = 0,
-    mocap: Annotated[
-        str, typer.Option(help="Pose output: direct (bus) or natnet (UDP).")
-    ] = "direct",
+    mocap: Annotated[str, typer.Option(help="Pose output: direct (bus) or natnet (UDP).")] = (
+        "direct"
+    ),
+    frame_loss: Annotated[float, typer.Option(help="Fraction of mocap frames lost.")] = 0.0,
+    blackout: Annotated[
+        str | None, typer.Option(help="Periodic mocap blackouts PERIOD:LENGTH (s), e.g. 10:1.")
+    ] = None,
+    extra_noise: Annotated[float, typer.Option(help="Extra pose noise std (m).")] = 0.0,
+    latency: Annotated[float, typer.Option(help="Extra pose latency (s).")] = 0.0,
+    check: Annotated[bool, typer.Option(help="Validate the options and exit.")] = False,
 ) -> None:
     """Integrate every robot of the swarm file and publish poses and ground truth."""
+    from sim.faults import PoseFaultSpec
     from sim.world import World
     from swarm.bus import open_bus
 
@@ -36,17 +44,22 @@ def world(
         if missing:
             raise ConfigError(f"{starts}: no start pose for {missing}")
         profile = parse_bus(bus)
+        period, length = PoseFaultSpec.parse_blackout(blackout) if blackout else (0.0, 0.0)
+        faults = PoseFaultSpec(frame_loss, period, length, extra_noise, latency)
     except (ConfigError, ValueError, OSError, LookupError, TypeError) as exc:
-        typer.echo(f"world: bad --config or --starts: {exc}", err=True)
+        typer.echo(f"world: {exc}", err=True)
         raise typer.Exit(2) from None
     if mocap != "direct":
         typer.echo(f"world: --mocap {mocap!r} is not available (use direct)", err=True)
         raise typer.Exit(2)
+    if check:
+        typer.echo(f"world: {len(cfg.robot_names)} robots, starts, faults and bus are valid")
+        return
 
     async def main(stop: asyncio.Event) -> None:
         b = await open_bus(profile)
         try:
-            await World(b, cfg, start_poses, seed).run(stop)
+            await World(b, cfg, start_poses, seed, faults=faults).run(stop)
         finally:
             await b.close()
 
@@ -69,10 +82,38 @@ def sim(
         str, typer.Option(help="Poses: direct, or natnet through the bridge.")
     ] = "direct",
     live: Annotated[bool, typer.Option(help="Print a live status line.")] = True,
+    frame_loss: Annotated[float, typer.Option(help="Fraction of mocap frames lost.")] = 0.0,
+    blackout: Annotated[
+        str | None, typer.Option(help="Mocap blackouts PERIOD:LENGTH in seconds, e.g. 10:1.")
+    ] = None,
+    extra_noise: Annotated[float, typer.Option(help="Extra pose noise std (m).")] = 0.0,
+    latency: Annotated[float, typer.Option(help="Extra pose latency (s).")] = 0.0,
+    kill: Annotated[
+        list[str] | None, typer.Option(help="NAME@T: SIGKILL a robot's agent or the leader.")
+    ] = None,
+    partition: Annotated[
+        list[str] | None, typer.Option(help="NAME@T1:T2: cut a robot off the bus.")
+    ] = None,
 ) -> None:
     """Run a simulated swarm over Zenoh on 127.0.0.1 and write the run folder."""
-    from sim.orchestrator import SimError, SimOptions, format_summary, run_sim
+    from sim.faults import PoseFaultSpec
+    from sim.orchestrator import (
+        SimError,
+        SimOptions,
+        format_summary,
+        parse_kill,
+        parse_partition,
+        run_sim,
+    )
 
+    try:
+        period, length = PoseFaultSpec.parse_blackout(blackout) if blackout else (0.0, 0.0)
+        pose_faults = PoseFaultSpec(frame_loss, period, length, extra_noise, latency)
+        kills = [parse_kill(k) for k in kill or []]
+        partitions = [parse_partition(p) for p in partition or []]
+    except ValueError as exc:
+        typer.echo(f"sim: {exc}", err=True)
+        raise typer.Exit(2) from None
     opts = SimOptions(
         robots=robots,
         formation=formation,
@@ -85,6 +126,9 @@ def sim(
         driver=driver,
         mocap=mocap,
         live=live,
+        pose_faults=pose_faults,
+        kills=kills,
+        partitions=partitions,
     )
 
     async def main(stop: asyncio.Event) -> None:

@@ -111,8 +111,7 @@ class NatNetEmitter:
         self.send_errors = 0
         self.requests = 0
         self.bad_requests = 0
-        self._data = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._data.bind(("127.0.0.1", 0))
+        self._data: socket.socket | None = None  # opened on the first send
         self._command: socket.socket | None = None
         if command_port is not None:
             self._command = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -129,7 +128,9 @@ class NatNetEmitter:
         return host, port
 
     def close(self) -> None:
-        self._data.close()
+        if self._data is not None:
+            self._data.close()
+            self._data = None
         if self._command is not None:
             self._command.close()
             self._command = None
@@ -196,6 +197,9 @@ class NatNetEmitter:
 
     def send_raw(self, packet: bytes) -> None:
         """Send any datagram to the data address (tests use it to inject garbage)."""
+        if self._data is None:
+            self._data = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._data.bind(("127.0.0.1", 0))
         try:
             self._data.sendto(packet, self.data_addr)
         except OSError as exc:  # nobody listening yet, buffer full: a lost frame, as on a LAN

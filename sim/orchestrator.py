@@ -31,13 +31,22 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from sim.metrics import LeaderSample, aggregate_loops, build_trace, summarize, targets_for
+from sim.faults import PoseFaults, PoseFaultSpec
+from sim.metrics import (
+    LeaderSample,
+    aggregate_loops,
+    build_trace,
+    settle_time,
+    summarize,
+    targets_for,
+)
 from sim.plant import random_starts
 from sim.rundir import write_figures, write_metrics, write_trace
 from swarm.bus import BusProfile, open_bus
 from swarm.config import ConfigError, default_config, parse_config
 from swarm.protocol import (
     Command,
+    Fault,
     Formation,
     Keys,
     LeaderState,
@@ -45,6 +54,7 @@ from swarm.protocol import (
     Status,
     Truth,
     decode,
+    encode,
 )
 
 STARTUP_TIMEOUT_S = 60.0
@@ -73,6 +83,56 @@ class SimOptions:
     agent_args: list[str] = field(default_factory=list)
     live: bool = True
     figures: bool = True
+    pose_faults: PoseFaultSpec | None = None
+    kills: list[tuple[str, float]] = field(default_factory=list)
+    partitions: list[tuple[str, float, float]] = field(default_factory=list)
+
+
+def _pose_fault_args(spec: PoseFaultSpec | None) -> list[str]:
+    if spec is None or not spec.active:
+        return []
+    args = [
+        "--frame-loss",
+        str(spec.loss),
+        "--extra-noise",
+        str(spec.extra_noise_m),
+        "--latency",
+        str(spec.latency_s),
+    ]
+    if spec.blackout_s > 0:
+        args += ["--blackout", f"{spec.blackout_period_s}:{spec.blackout_s}"]
+    return args
+
+
+def _fault_schedule(opts: SimOptions) -> list[tuple[float, str, str, bool]]:
+    """(time, kind, target, on) in run time, sorted."""
+    events = [(t, "kill", name, True) for name, t in opts.kills]
+    for name, t1, t2 in opts.partitions:
+        events += [(t1, "partition", name, True), (t2, "partition", name, False)]
+    return sorted(events)
+
+
+def parse_kill(spec: str) -> tuple[str, float]:
+    """`NAME@T`: SIGKILL process NAME (a robot, or `leader`) T seconds into the run."""
+    name, sep, t = spec.partition("@")
+    try:
+        if not sep:
+            raise ValueError
+        return name, float(t)
+    except ValueError:
+        raise ValueError(f"--kill {spec!r}: expected NAME@SECONDS") from None
+
+
+def parse_partition(spec: str) -> tuple[str, float, float]:
+    """`NAME@T1:T2`: cut robot NAME off the bus from T1 to T2 seconds into the run."""
+    name, sep, window = spec.partition("@")
+    try:
+        t1, t2 = (float(x) for x in window.split(":"))
+        if not sep or not t2 > t1:
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"--partition {spec!r}: expected NAME@T1:T2 with T2 > T1") from None
+    return name, t1, t2
 
 
 def free_port() -> int:
@@ -271,6 +331,9 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
         _write_config(cfg_path, data)
     cfg = parse_config(data, str(cfg_path))
     robots = cfg.robot_names
+    for name, *_ in [*opts.kills, *opts.partitions]:
+        if name not in robots and name != "leader":
+            raise SimError(f"fault target {name!r} is neither a robot of {robots} nor 'leader'")
     duration = opts.duration_s or plan.get("duration_s") or 40.0
     steady_after = opts.steady_after_s
     if steady_after is None:
@@ -293,19 +356,18 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
     t0 = math.nan
     t_end = math.nan
     interrupted = False
+    events: list[dict[str, Any]] = []
     try:
         await _wait_for(lambda: _port_open(port) or not router.alive(), 20, "the Zenoh router")
         if not router.alive():
             raise SimError(f"router exited:\n{router.tail()}")
         bus = await open_bus(BusProfile.local(port))
-        [
-            bus.watch_liveliness(keys.alive("*"), recorder.on_alive),
-            bus.subscribe(keys.truth, recorder.on_truth),
-            bus.subscribe(keys.leader_state, recorder.on_leader),
-            bus.subscribe(keys.leader_formation, recorder.on_formation),
-            bus.subscribe(keys.cmd("*"), recorder.on_cmd),
-            bus.subscribe(keys.status("*"), recorder.on_status),
-        ]
+        bus.watch_liveliness(keys.alive("*"), recorder.on_alive)
+        bus.subscribe(keys.truth, recorder.on_truth)
+        bus.subscribe(keys.leader_state, recorder.on_leader)
+        bus.subscribe(keys.leader_formation, recorder.on_formation)
+        bus.subscribe(keys.cmd("*"), recorder.on_cmd)
+        bus.subscribe(keys.status("*"), recorder.on_status)
         common = ["--config", str(cfg_path), "--bus", bus_spec]
         world_argv = swarm_cmd(
             "world",
@@ -317,6 +379,7 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
             "--mocap",
             opts.mocap,
             *opts.world_args,
+            *_pose_fault_args(opts.pose_faults),
         )
         children.append(Child("world", world_argv, logs, nice=CONTROL_NICE))
         children.append(
@@ -327,7 +390,8 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
             )
         )
         for r in robots:
-            argv = swarm_cmd("agent", *common, "--robot", r, *opts.agent_args)
+            fault_flag = ["--fault-injection"] if opts.partitions else []
+            argv = swarm_cmd("agent", *common, "--robot", r, *fault_flag, *opts.agent_args)
             child = Child(r, argv, logs, nice=CONTROL_NICE)
             children.append(child)
             agents.append(child)
@@ -344,9 +408,22 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
         t0 = time.time()
         t_end = t0 + duration
         next_line = 0.0
+        schedule = _fault_schedule(opts)
+        by_name = {c.name: c for c in children}
+        killed: set[str] = set()
         while time.time() < t_end and not stop.is_set():
-            await asyncio.sleep(0.05)
-            dead = [c for c in children if not c.alive()]
+            await asyncio.sleep(0.02)
+            t = time.time() - t0
+            while schedule and schedule[0][0] <= t:
+                _, kind, target, on = schedule.pop(0)
+                events.append({"t": round(t, 3), "kind": kind, "target": target, "on": on})
+                if kind == "kill":
+                    by_name[target].proc.kill()
+                    killed.add(target)
+                else:
+                    fault = Fault(target=target, partitioned=on, stamp=time.time())
+                    bus.put(keys.fault(target), encode(fault))
+            dead = [c for c in children if not c.alive() and c.name not in killed]
             if dead:
                 raise SimError(f"{dead[0].name} died during the run:\n{dead[0].tail()}")
             if opts.live and time.monotonic() >= next_line:
@@ -399,6 +476,7 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
             "mocap": opts.mocap,
             "driver": cfg.robots[0].driver,
             "notes": plan.get("notes", []),
+            "faults": _fault_report(opts, recorder, trace, t0, events),
         },
     )
     write_metrics(out / "metrics.json", metrics)
@@ -406,6 +484,43 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
     if opts.figures:
         write_figures(out, trace, plan["formation"])
     return metrics
+
+
+def _fault_report(
+    opts: SimOptions, rec: Recorder, trace: Any, t0: float, events: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """What was injected, and the worst error while the motion capture was blacked out."""
+    report: dict[str, Any] = {"events": events}
+    world = rec.status.get("world", {})
+    report["frames_dropped"] = world.get("frames_dropped", 0)
+    kills = [e for e in events if e["kind"] == "kill"]
+    if kills and len(trace.t):
+        gone = {e["target"] for e in kills}
+        survivors = [i for i, r in enumerate(trace.robots) if r not in gone]
+        t_kill = min(e["t"] for e in kills)
+        after = trace.t >= t_kill
+        if survivors and after.any():
+            worst = trace.errors[:, survivors].max(axis=1)
+            settle = settle_time(trace.t[after], worst[after])
+            report["survivors"] = [trace.robots[i] for i in survivors]
+            report["recovery_time_s"] = None if settle is None else round(settle - t_kill, 3)
+            late = trace.t >= t_kill + 5.0
+            report["survivors_max_error_5s_after_m"] = (
+                round(float(worst[late].max()), 4) if late.any() else None
+            )
+    spec = opts.pose_faults
+    if spec is not None and spec.blackout_s > 0 and world.get("fault_clock_epoch"):
+        offset = float(world["fault_clock_epoch"]) - t0
+        end = float(trace.t[-1]) if len(trace.t) else 0.0
+        windows = [(a + offset, b + offset) for a, b in PoseFaults(spec).blackouts(end - offset)]
+        inside = np.zeros(len(trace.t), dtype=bool)
+        for a, b in windows:
+            inside |= (trace.t >= a) & (trace.t < b)
+        report["blackouts_s"] = [[round(a, 3), round(b, 3)] for a, b in windows]
+        report["blackout_max_error_m"] = (
+            round(float(trace.errors[inside].max()), 4) if inside.any() else None
+        )
+    return report
 
 
 def _port_open(port: int) -> bool:

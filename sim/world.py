@@ -2,6 +2,10 @@
 
 Like the OpenCR firmware, the world applies a command only while it is fresh
 (`world.command_timeout_s`): a robot whose agent died coasts to a stop by itself.
+
+Injected motion-capture faults run on a fault clock that starts, like the leader's
+trajectory clock, once every robot is alive; its wall-clock origin is in the world's status
+(`fault_clock_epoch`), so the run's metrics can place the blackouts on their own time axis.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
+from sim.faults import PoseFaults, PoseFaultSpec
 from sim.plant import Plants
 from swarm.bus import Bus
 from swarm.config import SwarmConfig
@@ -57,6 +62,7 @@ class World:
         starts: Mapping[str, tuple[float, float, float]],
         seed: int = 0,
         output_factory: Callable[[Bus, Keys], PoseOutput] = DirectPoses,
+        faults: PoseFaultSpec | None = None,
     ) -> None:
         self.bus = bus
         self.cfg = config
@@ -66,6 +72,10 @@ class World:
         self.ticker = Ticker(config.world.rate_hz)
         self.output = output_factory(bus, self.keys)
         self.frame = 0
+        self.faults = PoseFaults(faults, seed) if faults is not None and faults.active else None
+        self.alive: set[str] = set()
+        self.fault_clock_start: float | None = None
+        self.fault_clock_epoch: float | None = None
         self.command_at: dict[str, float] = {}
         self.rejected = 0
         self.timeouts = 0
@@ -88,6 +98,9 @@ class World:
         self.plants.command(name, msg.v, msg.w)
         assert self._loop is not None
         self.command_at[name] = self._loop.time()
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        (self.alive.add if alive else self.alive.discard)(self.keys.last_chunk(key))
 
     def measured(self) -> dict[str, tuple[float, float, float]]:
         w = self.cfg.world
@@ -116,7 +129,15 @@ class World:
             if self._next_pose < now:
                 self._next_pose = now + 1.0 / self.cfg.world.pose_rate_hz
             self.frame += 1
-            self.output.publish(self.frame, stamp, self.measured())
+            if self.faults is None:
+                self.output.publish(self.frame, stamp, self.measured())
+            else:
+                if self.fault_clock_start is None and set(self.plants.names) <= self.alive:
+                    self.fault_clock_start, self.fault_clock_epoch = now, stamp
+                t = -1.0 if self.fault_clock_start is None else now - self.fault_clock_start
+                released = self.faults.apply(t, self.frame, stamp, self.measured())
+                for frame, at, measured in released:
+                    self.output.publish(frame, at, measured)
         if now >= self._next_truth:
             self._next_truth = now + 1.0 / TRUTH_RATE_HZ
             names = self.plants.names
@@ -138,6 +159,8 @@ class World:
                 "frame": self.frame,
                 "rejected": self.rejected,
                 "command_timeouts": self.timeouts,
+                "frames_dropped": 0 if self.faults is None else self.faults.dropped,
+                "fault_clock_epoch": self.fault_clock_epoch or 0.0,
                 **self.ticker.stats.as_fields(),
             }
             status = Status(source="world", role="world", stamp=stamp, fields=fields)
@@ -146,10 +169,12 @@ class World:
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
         sub = self.bus.subscribe(self.keys.cmd("*"), self.on_command)
+        watch = self.bus.watch_liveliness(self.keys.alive("*"), self._on_alive)
         token = self.bus.declare_token(self.keys.alive("world"))
         try:
             await self.ticker.run(self.tick, stop)
         finally:
             token.close()
+            watch.close()
             sub.close()
             self.output.close()

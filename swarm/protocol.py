@@ -134,8 +134,18 @@ class Truth(Message):
     velocities: Annotated[dict[Name, Vec2], Field(max_length=1024)]
 
 
+class Fault(Message):
+    """A fault the sim injects into one process's bus (see swarm.bus.FaultyBus)."""
+
+    kind: ClassVar[str] = "fault"
+    target: Name
+    partitioned: bool
+    stamp: Finite
+
+
 _KINDS: dict[str, type[Message]] = {
-    cls.kind: cls for cls in (Pose, AgentState, LeaderState, Formation, Command, Status, Truth)
+    cls.kind: cls
+    for cls in (Pose, AgentState, LeaderState, Formation, Command, Status, Truth, Fault)
 }
 M = TypeVar("M", bound=Message)
 
@@ -204,6 +214,9 @@ class Keys:
     @property
     def truth(self) -> str:
         return f"{self.root}/sim/truth"
+
+    def fault(self, target: str) -> str:
+        return f"{self.root}/sim/fault/{target}"
 
     def last_chunk(self, key: str) -> str:
         """The robot or process name a concrete key ends with."""

@@ -55,10 +55,19 @@ def format_telemetry(elapsed: float, command: tuple[float, float], t: Telemetry)
     if t.odometry is not None:
         x, y, yaw = t.odometry
         parts.append(f"odom=({x:+.3f},{y:+.3f},{yaw:+.3f})")
+    if t.extra.get("torque") is False:
+        parts.append("torque=off")
     for key in ("retries", "error"):
         if key in t.extra:
             parts.append(f"{key}={t.extra[key]}")
     return " ".join(parts)
+
+
+def describe_start(kind: str, t: Telemetry) -> str:
+    """The first line: which back end is up, and what it says about the robot."""
+    keys = ("port", "model", "firmware", "namespace", "domain", "stamped", "key")
+    known = [f"{k}={t.extra[k]}" for k in keys if k in t.extra]
+    return f"drive: {kind} back end up" + (f" ({', '.join(known)})" if known else "")
 
 
 async def run_drive(plan: DrivePlan, echo: Any = typer.echo) -> int:
@@ -84,6 +93,7 @@ async def run_drive(plan: DrivePlan, echo: Any = typer.echo) -> int:
             with contextlib.suppress(Exception):
                 await driver.stop()
             return 2
+        echo(describe_start(plan.driver, driver.telemetry()))
         try:
             failed = await _loop(plan, driver, interrupted, echo)
         finally:

@@ -74,7 +74,6 @@ from tb3_driver.opencr import (
     command_params,
     decode_telemetry,
     heartbeat_params,
-    quantize,
 )
 
 log = logging.getLogger(__name__)
@@ -189,6 +188,10 @@ class _Link:
         except OSError as exc:
             log.warning("%s: cannot set TIOCEXCL (%s); relying on the lock", self.name, exc)
 
+    @property
+    def is_open(self) -> bool:
+        return self._open
+
     def close(self) -> None:
         if self._open:
             with contextlib.suppress(Exception):
@@ -268,15 +271,9 @@ class SerialDriver:
 
     name = "serial"
 
-    def __init__(
-        self,
-        robot: str,
-        settings: SerialSettings,
-        link_factory: Callable[[str, int], _Link] = _Link,
-    ) -> None:
+    def __init__(self, robot: str, settings: SerialSettings) -> None:
         self.robot = robot
         self.settings = settings
-        self._link_factory = link_factory
         self._queue: queue.SimpleQueue[object] = queue.SimpleQueue()
         self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
@@ -285,8 +282,6 @@ class SerialDriver:
         self._telemetry = Telemetry(connected=False, extra={"port": settings.port})
         self._odometry = WheelOdometry()
         self._command = (0.0, 0.0)
-        self._sent: tuple[int, int] | None = None
-        self._link: _Link | None = None
         self.clamped = 0
 
     # --- the Driver interface ---------------------------------------------------------------
@@ -355,8 +350,7 @@ class SerialDriver:
 
     # --- the worker thread: the only code that touches the port -------------------------------
     def _work(self, report: Callable[[DriverError | None], None]) -> None:
-        link = self._link_factory(self.settings.port, self.settings.retries)
-        self._link = link
+        link = _Link(self.settings.port, self.settings.retries)
         ready = False
         try:
             link.open()
@@ -400,11 +394,10 @@ class SerialDriver:
             report(error)
 
     def _write_zero(self, link: _Link) -> None:
-        if not link._open:
+        if not link.is_open:
             return
         try:
             link.write(CMD_ADDR, command_params(0.0, 0.0), "zero command")
-            self._sent = (0, 0)
         except LinkError as exc:
             log.error(
                 "%s: zero not confirmed (%s); the heartbeat timeout stops it", self.robot, exc
@@ -519,7 +512,6 @@ class SerialDriver:
     def _write_command(self, link: _Link) -> None:
         v, w = self._command
         link.write(CMD_ADDR, command_params(v, w), "velocity command")
-        self._sent = (quantize(v), quantize(w))
 
     def _update_telemetry(self, raw: OpenCRTelemetry, link: _Link) -> None:
         self._odometry.update(*raw.present_position)

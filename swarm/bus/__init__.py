@@ -6,6 +6,7 @@ never on a Zenoh thread, so components need no locks.
 """
 
 from swarm.bus._base import Bus, Handler, LivelinessHandler, Subscription, Token, key_matches
+from swarm.bus._faults import FaultyBus
 from swarm.bus._memory import MemoryBus, MemoryHub
 from swarm.bus._profiles import BusProfile
 from swarm.bus._zenoh import ZenohBus, open_bus, run_router
@@ -13,6 +14,7 @@ from swarm.bus._zenoh import ZenohBus, open_bus, run_router
 __all__ = [
     "Bus",
     "BusProfile",
+    "FaultyBus",
     "Handler",
     "LivelinessHandler",
     "MemoryBus",

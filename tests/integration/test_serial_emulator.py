@@ -7,6 +7,7 @@ wheel state can be polled directly, while the driver runs here or in a subproces
 from __future__ import annotations
 
 import asyncio
+import itertools
 import os
 import signal
 import struct
@@ -156,7 +157,7 @@ def test_heartbeat_is_at_least_10_hz(emulator: OpenCREmulator) -> None:
         if f[7:10] == b"\x03\x13\x00" and f[10] != last:  # a retry re-sends the same value
             changes.append(t)
             last = f[10]
-    gaps = [b - a for a, b in zip(changes, changes[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(changes)]
     rate = (len(changes) - 1) / (changes[-1] - changes[0])
     # 20 Hz nominal; a retried transaction may delay one beat, never near the 0.5 s timeout.
     assert rate >= 10.0 and max(gaps) < 0.25, gaps
@@ -345,9 +346,10 @@ def test_swarm_drive_end_to_end(emulator: OpenCREmulator) -> None:
     )
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
+    assert lines[0] == f"drive: serial back end up (port={emulator.path}, model=Burger, firmware=5)"
     assert any("connected=yes" in line and "wheels=(+0.059,+0.139)" in line for line in lines)
     assert "wheels=(+0.000,+0.000)" in lines[-1]
-    x, y, yaw = emulator.state().pose
+    x, _y, yaw = emulator.state().pose
     assert x > 0.05 and 0.35 < yaw < 0.7
     assert stopped(emulator)
 
@@ -374,3 +376,38 @@ def test_swarm_drive_reports_a_start_failure() -> None:
     )
     assert proc.returncode == 2
     assert "does not exist" in proc.stderr
+
+
+def test_swarm_drive_reports_a_lost_link_and_leaves_the_robot_stopped(
+    emulator: OpenCREmulator,
+) -> None:
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarm",
+            "drive",
+            "--driver",
+            "serial",
+            "--port",
+            emulator.path,
+            "--v",
+            "0.15",
+            "--duration",
+            "30",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_for(lambda: moving(emulator), 20.0)
+        emulator.inject(Fault.DEAF)  # the cable is pulled
+        out, err = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 1
+    assert "drive: failed:" in err and "failed 4 times" in err
+    assert "error=" in out.splitlines()[-1]
+    wait_for(lambda: stopped(emulator), HEARTBEAT_TIMEOUT_S + 0.2)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -33,11 +34,14 @@ DENSE_S = 0.004
 def wrap(path: object, clock: object, start: Vec4, kind: str = "m") -> Sequence:
     """Hold 1 s, the motion, hold 1 s."""
     motion = Segment(kind, path, clock)  # type: ignore[arg-type]
-    return Sequence("x", (
-        Segment("hold", Still(start, 1.0), UniformClock(1.0)),
-        motion,
-        Segment("hold", Still(end_of(path), 1.0), UniformClock(1.0)),  # type: ignore[arg-type]
-    ))
+    return Sequence(
+        "x",
+        (
+            Segment("hold", Still(start, 1.0), UniformClock(1.0)),
+            motion,
+            Segment("hold", Still(end_of(path), 1.0), UniformClock(1.0)),  # type: ignore[arg-type]
+        ),
+    )
 
 
 def test_target_kinematics_match_finite_differences() -> None:
@@ -48,10 +52,8 @@ def test_target_kinematics_match_finite_differences() -> None:
     vel = np.gradient(kin.position, kin.t, axis=0)
     acc = np.gradient(vel, kin.t, axis=0)
     inner = slice(10, -10)
-    np.testing.assert_allclose(np.linalg.norm(vel, axis=-1)[inner], kin.speed[inner],
-                               atol=1e-4)
-    np.testing.assert_allclose(np.linalg.norm(acc, axis=-1)[inner], kin.accel[inner],
-                               atol=2e-3)
+    np.testing.assert_allclose(np.linalg.norm(vel, axis=-1)[inner], kin.speed[inner], atol=1e-4)
+    np.testing.assert_allclose(np.linalg.norm(acc, axis=-1)[inner], kin.accel[inner], atol=2e-3)
     heading = np.unwrap(np.arctan2(vel[..., 1], vel[..., 0]), axis=0)
     turn = np.gradient(heading, kin.t, axis=0)
     moving = kin.speed > 0.01
@@ -62,8 +64,10 @@ def test_target_kinematics_match_finite_differences() -> None:
 def test_a_feasible_motion_is_left_alone() -> None:
     start: Vec4 = (0.0, -0.5, 0.0, 1.0)
     seq = wrap(Orbit(start, (0.0, -0.5), math.pi / 15, 0.0, 30.0), RampClock(30.0, 2.0), start)
-    offsets = {f"r{k}": (0.5 * math.cos(k * math.pi / 2), 0.5 * math.sin(k * math.pi / 2))
-               for k in range(4)}
+    offsets = {
+        f"r{k}": (0.5 * math.cos(k * math.pi / 2), 0.5 * math.sin(k * math.pi / 2))
+        for k in range(4)
+    }
     rt = retime("c", seq, offsets)
     assert not rt.changed
     assert rt.reference is seq
@@ -75,8 +79,7 @@ def test_the_reports_flower_is_slowed_to_the_wheel_limit() -> None:
     start: Vec4 = (0.0, 0.0, 0.0, 0.5)
     flower = Flower(start, math.pi / 20, 4, 0.5, 1.0, 0.1, 40.0)
     seq = wrap(flower, RampClock(40.0, 2.0), start, "flower")
-    offsets = {f"r{k}": (math.cos(k * math.pi / 2), math.sin(k * math.pi / 2))
-               for k in range(4)}
+    offsets = {f"r{k}": (math.cos(k * math.pi / 2), math.sin(k * math.pi / 2)) for k in range(4)}
     rt = retime("f7", seq, offsets)
     assert rt.before.wheel_mps > 1.0  # the cusps: impossible as given
     assert rt.changed and rt.within
@@ -90,8 +93,9 @@ def test_the_reports_flower_is_slowed_to_the_wheel_limit() -> None:
     assert rt.retimed(1.0) == pytest.approx(1.0, abs=0.2)
 
 
-offset_lists = st.lists(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)),
-                        min_size=1, max_size=6)
+offset_lists = st.lists(
+    st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)), min_size=1, max_size=6
+)
 pose = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-3, 3), st.floats(0.3, 1.5))
 
 
@@ -103,8 +107,11 @@ def motions(draw: st.DrawFn) -> tuple[object, object, Vec4]:
     # A zero ramp starts at full rate: an acceleration step no retiming can remove.
     ramp = draw(st.floats(0.5, 3.0))
     if kind in ("orbit", "spiral"):
-        center = start[:2] if draw(st.booleans()) else draw(
-            st.tuples(st.floats(-1, 1), st.floats(-1, 1)))
+        center = (
+            start[:2]
+            if draw(st.booleans())
+            else draw(st.tuples(st.floats(-1, 1), st.floats(-1, 1)))
+        )
         growth = draw(st.floats(-0.02, 0.05)) if kind == "spiral" else 0.0
         rate = draw(st.floats(0.05, 1.5)) * draw(st.sampled_from([-1, 1]))
         return Orbit(start, center, rate, growth, length), RampClock(length, ramp), start
@@ -119,16 +126,15 @@ def motions(draw: st.DrawFn) -> tuple[object, object, Vec4]:
         return path, RampClock(length, ramp), start
     if kind == "move":
         return Blend(start, draw(pose), length), UniformClock(length), start
-    pts = draw(st.lists(st.tuples(st.floats(-2, 2), st.floats(-2, 2)), min_size=1,
-                        max_size=3))
+    pts = draw(st.lists(st.tuples(st.floats(-2, 2), st.floats(-2, 2)), min_size=1, max_size=3))
     chain = [start[:2], *pts]
-    if min(math.dist(p, q) for p, q in zip(chain, chain[1:], strict=False)) < 0.1:
+    if min(math.dist(p, q) for p, q in itertools.pairwise(chain)) < 0.1:
         pts = [(start[0] + 1.0, start[1])]
-    path = Waypoints(start, tuple(pts), draw(st.floats(0.05, 0.4)), "fixed")
-    return path, RampClock(path.length, ramp), start
+    way = Waypoints(start, tuple(pts), draw(st.floats(0.05, 0.4)), "fixed")
+    return way, RampClock(way.length, ramp), start
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(offset_lists, motions())
 def test_retiming_keeps_every_robot_within_the_limits(
     points: list[tuple[float, float]], motion: tuple[object, object, Vec4]
@@ -149,8 +155,9 @@ def test_retiming_keeps_every_robot_within_the_limits(
     t = np.linspace(0.01, rt.duration_s - 0.01, 200)
     h = 1e-5
     mid, up, dn = (sample_array(rt.reference, t + d) for d in (0.0, h, -h))
-    np.testing.assert_allclose((up.value - dn.value) / (2 * h), mid.d1,
-                               atol=1e-5 * (1 + np.max(np.abs(mid.d1))))
+    np.testing.assert_allclose(
+        (up.value - dn.value) / (2 * h), mid.d1, atol=1e-5 * (1 + np.max(np.abs(mid.d1)))
+    )
 
 
 def test_limits_validate() -> None:

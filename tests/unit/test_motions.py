@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -30,8 +31,7 @@ from leader.motions import (
 from leader.reference import Vec4
 
 H = 1e-5
-SETTINGS = settings(max_examples=60, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 coord = st.floats(-2.0, 2.0)
 angle = st.floats(-math.pi, math.pi)
@@ -58,20 +58,50 @@ def interior_times(duration: float, n: int, seed: int) -> np.ndarray:
 
 
 @SETTINGS
-@given(poses, st.tuples(coord, coord), rates, st.floats(-0.1, 0.1), lengths, ramps,
-       st.integers(0, 2**31))
-def test_orbit_derivatives(start: Vec4, center: tuple[float, float], rate: float,
-                           growth: float, length: float, ramp: float, seed: int) -> None:
+@given(
+    poses,
+    st.tuples(coord, coord),
+    rates,
+    st.floats(-0.1, 0.1),
+    lengths,
+    ramps,
+    st.integers(0, 2**31),
+)
+def test_orbit_derivatives(
+    start: Vec4,
+    center: tuple[float, float],
+    rate: float,
+    growth: float,
+    length: float,
+    ramp: float,
+    seed: int,
+) -> None:
     seg = Segment("rotate", Orbit(start, center, rate, growth, length), RampClock(length, ramp))
     assert seg.duration_s is not None
     check_derivatives(seg, interior_times(seg.duration_s, 50, seed))
 
 
 @SETTINGS
-@given(poses, rates, st.integers(1, 6), st.floats(0.1, 1.0), st.floats(0.05, 0.5), lengths,
-       ramps, st.integers(0, 2**31))
-def test_flower_derivatives(start: Vec4, rate: float, petals: int, amp: float, soft: float,
-                            length: float, ramp: float, seed: int) -> None:
+@given(
+    poses,
+    rates,
+    st.integers(1, 6),
+    st.floats(0.1, 1.0),
+    st.floats(0.05, 0.5),
+    lengths,
+    ramps,
+    st.integers(0, 2**31),
+)
+def test_flower_derivatives(
+    start: Vec4,
+    rate: float,
+    petals: int,
+    amp: float,
+    soft: float,
+    length: float,
+    ramp: float,
+    seed: int,
+) -> None:
     path = Flower(start, rate, petals, 0.5, amp, soft, length)
     seg = Segment("flower", path, RampClock(length, ramp))
     assert seg.duration_s is not None
@@ -90,13 +120,24 @@ def test_blend_derivatives_and_rest_at_ends(a: Vec4, b: Vec4, length: float, see
 
 
 @SETTINGS
-@given(poses, st.lists(st.tuples(coord, coord), min_size=1, max_size=5),
-       st.floats(0.05, 0.5), st.sampled_from(["fixed", "tangent"]), ramps,
-       st.integers(0, 2**31))
-def test_waypoint_derivatives(start: Vec4, points: list[tuple[float, float]], speed: float,
-                              heading: str, ramp: float, seed: int) -> None:
+@given(
+    poses,
+    st.lists(st.tuples(coord, coord), min_size=1, max_size=5),
+    st.floats(0.05, 0.5),
+    st.sampled_from(["fixed", "tangent"]),
+    ramps,
+    st.integers(0, 2**31),
+)
+def test_waypoint_derivatives(
+    start: Vec4,
+    points: list[tuple[float, float]],
+    speed: float,
+    heading: str,
+    ramp: float,
+    seed: int,
+) -> None:
     pts = [start[:2], *points]
-    if min(math.dist(p, q) for p, q in zip(pts, pts[1:], strict=False)) < 0.05:
+    if min(math.dist(p, q) for p, q in itertools.pairwise(pts)) < 0.05:
         return
     path = Waypoints(start, tuple(points), speed, heading)
     seg = Segment("path", path, RampClock(path.length, ramp))
@@ -130,7 +171,7 @@ def test_endless_ramp_cruises() -> None:
 
 def test_soft_abs_keeps_range_and_is_smooth() -> None:
     z = np.linspace(-1, 1, 2001)
-    a, a1, a2 = soft_abs(z, 0.1)
+    a, a1, _a2 = soft_abs(z, 0.1)
     assert a[1000] == 0.0
     assert a[0] == pytest.approx(1.0) and a[-1] == pytest.approx(1.0)
     assert np.all(np.diff(a1) > 0)  # convex, no cusp
@@ -140,8 +181,9 @@ def test_soft_abs_keeps_range_and_is_smooth() -> None:
 
 def test_step_clock_increments_are_exact() -> None:
     rate = (math.pi / 5) / 3.0
-    seg = Segment("rotate", Orbit((0.0, -0.5, 0.0, 1.0), (0.0, -0.5), rate, 0.0, 60.0),
-                  StepClock(60.0, 3.0))
+    seg = Segment(
+        "rotate", Orbit((0.0, -0.5, 0.0, 1.0), (0.0, -0.5), rate, 0.0, 60.0), StepClock(60.0, 3.0)
+    )
     t = np.arange(0.0, 60.0, 0.25)
     jet = seg.sample_many(t)
     k = np.floor(t / 3.0)
@@ -165,11 +207,14 @@ def test_sequence_joins_continuously_and_holds_the_ends() -> None:
     a: Vec4 = (0.0, -0.5, math.radians(30), 1.0)
     blend = Blend(a, (0.0, -1.0, 0.0, 1.0), 10.0)
     orbit = Orbit(end_of(blend), (0.0, 0.0), 0.2, 0.01, 8.0)
-    seq = Sequence("s", (
-        Segment("hold", Still(a, 2.0), UniformClock(2.0)),
-        Segment("move", blend, UniformClock(10.0)),
-        Segment("rotate", orbit, RampClock(8.0, 2.0)),
-    ))
+    seq = Sequence(
+        "s",
+        (
+            Segment("hold", Still(a, 2.0), UniformClock(2.0)),
+            Segment("move", blend, UniformClock(10.0)),
+            Segment("rotate", orbit, RampClock(8.0, 2.0)),
+        ),
+    )
     assert seq.starts == (0.0, 2.0, 12.0)
     assert seq.duration_s == 22.0
     for t in seq.starts[1:]:
@@ -185,8 +230,9 @@ def test_sequence_joins_continuously_and_holds_the_ends() -> None:
 def test_time_warp_chain_rule() -> None:
     from scipy.interpolate import PchipInterpolator
 
-    base = Segment("rotate", Orbit((0.0, 0.0, 0.0, 1.0), (0.5, 0.0), 0.7, 0.02, 10.0),
-                   RampClock(10.0, 1.0))
+    base = Segment(
+        "rotate", Orbit((0.0, 0.0, 0.0, 1.0), (0.5, 0.0), 0.7, 0.02, 10.0), RampClock(10.0, 1.0)
+    )
     t = np.linspace(0.0, 30.0, 31)
     rate = 0.3 + 0.5 * np.sin(t / 4) ** 2
     sigma = PchipInterpolator(t, rate).antiderivative()

@@ -88,7 +88,7 @@ def test_parser_rejects_impossible_lengths() -> None:
     good = dxl.encode(200, dxl.Instruction.PING)
     events = dxl.Parser().feed(junk + good)
     assert any(isinstance(e, dxl.Rejected) and e.reason.startswith("bad length") for e in events)
-    assert [e for e in events if isinstance(e, dxl.Packet)][0].raw == good
+    assert next(e for e in events if isinstance(e, dxl.Packet)).raw == good
 
 
 def test_parser_reset_drops_a_partial_frame() -> None:

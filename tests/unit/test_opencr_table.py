@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 
@@ -27,7 +28,7 @@ from tb3_driver.opencr import (
 
 
 def test_fields_are_sorted_disjoint_and_sourced() -> None:
-    for a, b in zip(CONTROL_TABLE, CONTROL_TABLE[1:], strict=False):
+    for a, b in itertools.pairwise(CONTROL_TABLE):
         assert a.end <= b.addr, (a.name, b.name)
     assert all(f.source for f in CONTROL_TABLE)
     assert len(FIELDS) == len(CONTROL_TABLE)
@@ -64,7 +65,7 @@ def test_documented_addresses() -> None:
 
 def test_telemetry_block_and_command_span() -> None:
     assert (TELEMETRY_ADDR, TELEMETRY_LEN) == (10, 172)
-    assert TELEMETRY_ADDR + TELEMETRY_LEN == FIELDS["profile_acceleration_right"].end
+    assert FIELDS["profile_acceleration_right"].end == TELEMETRY_ADDR + TELEMETRY_LEN
     assert (opencr.CMD_ADDR, opencr.CMD_LEN) == (150, 24)
 
 

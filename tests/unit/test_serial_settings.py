@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from tb3_driver.base import DriverError, Telemetry, load_driver
-from tb3_driver.cli import driver_options, format_telemetry
+from tb3_driver.cli import describe_start, driver_options, format_telemetry
 from tb3_driver.serial import SerialDriver, SerialSettings, create
 
 
@@ -77,5 +77,15 @@ def test_format_telemetry() -> None:
     assert line.startswith("t=  1.50s cmd=(+0.100,-0.500) connected=yes battery=12.10V")
     assert "wheels=(+0.140,+0.060)m/s" in line and "odom=(+0.100,+0.020,-0.300)" in line
     assert line.endswith("retries=2")
-    bare = format_telemetry(0.0, (0.0, 0.0), Telemetry(connected=False, extra={"error": "x"}))
-    assert "connected=no" in bare and bare.endswith("error=x")
+    bare = format_telemetry(
+        0.0, (0.0, 0.0), Telemetry(connected=False, extra={"error": "x", "torque": False})
+    )
+    assert "connected=no torque=off" in bare and bare.endswith("error=x")
+
+
+def test_describe_start() -> None:
+    t = Telemetry(extra={"port": "/dev/opencr", "model": "Burger", "firmware": 5, "x": 1})
+    assert describe_start("serial", t) == (
+        "drive: serial back end up (port=/dev/opencr, model=Burger, firmware=5)"
+    )
+    assert describe_start("sim", Telemetry()) == "drive: sim back end up"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -9,6 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from leader import shapes
+from swarm.geometry import wrap_angle
 
 
 def names(n: int) -> list[str]:
@@ -23,8 +25,7 @@ def test_circle_is_evenly_spaced_at_the_radius(n: int, radius: float, phase: flo
     for x, y in pts:
         assert math.hypot(x, y) == pytest.approx(radius, abs=1e-9)
     x1, y1 = pts[0]
-    assert math.atan2(y1, x1) == pytest.approx(math.atan2(math.sin(phase), math.cos(phase)),
-                                               abs=1e-9)
+    assert wrap_angle(math.atan2(y1, x1) - phase) == pytest.approx(0.0, abs=1e-9)
     if n > 1:
         chord = 2 * radius * math.sin(math.pi / n)
         assert shapes.min_separation(off) == pytest.approx(chord, rel=1e-9)
@@ -46,11 +47,10 @@ def test_centred_line(n: int, spacing: float, angle: float) -> None:
     cx = sum(p[0] for p in pts) / n
     cy = sum(p[1] for p in pts) / n
     assert (cx, cy) == pytest.approx((0.0, 0.0), abs=1e-9)
-    for a, b in zip(pts, pts[1:], strict=False):
+    for a, b in itertools.pairwise(pts):
         assert math.dist(a, b) == pytest.approx(spacing, rel=1e-9)
-        assert math.atan2(b[1] - a[1], b[0] - a[0]) == pytest.approx(
-            math.atan2(math.sin(angle), math.cos(angle)), abs=1e-9
-        )
+        heading = math.atan2(b[1] - a[1], b[0] - a[0])
+        assert wrap_angle(heading - angle) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_ray_puts_agent_k_at_first_plus_k_spacing() -> None:

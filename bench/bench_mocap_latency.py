@@ -1,0 +1,210 @@
+"""Bridge latency, NatNet UDP in -> Zenoh out (target: p99 <= 2 ms).
+
+Run: `python bench/bench_mocap_latency.py [--seconds 15] [--bodies 10] [--rate 120]`.
+Starts a Zenoh router and `swarm mocap` as processes on 127.0.0.1; this process streams
+NatNet 3.0 frames with the sim's emitter and subscribes to the poses. The latency of a pose
+is from just before its frame's `sendto` to its arrival in this process's handler, so it
+includes the bridge (socket, decode, mapping, pydantic, msgpack, Zenoh put), the router hop,
+and this subscriber's own Zenoh-thread-to-asyncio hand-off: an upper bound on the bridge's
+share. Writes bench/results/mocap_latency.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import platform
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import tomli_w
+
+from sim.natnet_mocap import NatNetEmitter
+from swarm.bus import BusProfile, open_bus
+from swarm.config import default_config
+from swarm.protocol import Keys, Pose, decode
+
+TARGET_P99_MS = 2.0
+RESULT = Path(__file__).resolve().parent / "results" / "mocap_latency.md"
+
+
+def free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def wait_tcp(port: int, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise SystemExit(f"the router did not listen on {port} within {timeout} s")
+
+
+def percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[max(0, min(len(ordered) - 1, round(q / 100 * len(ordered)) - 1))]
+
+
+async def measure(
+    router: int, data_port: int, seconds: float, bodies: int, rate: float
+) -> tuple[list[float], list[float], int, int]:
+    keys = Keys()
+    bus = await open_bus(BusProfile.local(router))
+    sent: dict[int, float] = {}
+    first: dict[int, float] = {}
+    last: dict[int, float] = {}
+    counts: dict[int, int] = {}
+
+    def on_pose(key: str, payload: bytes) -> None:
+        now = time.perf_counter()
+        frame = decode(payload, Pose).frame
+        t0 = sent.get(frame)
+        if t0 is None:
+            return
+        first.setdefault(frame, now - t0)
+        last[frame] = now - t0
+        counts[frame] = counts.get(frame, 0) + 1
+
+    bus.subscribe(keys.pose("*"), on_pose)
+    poses = {i: (0.3 * i, 0.2, 0.1 * i) for i in range(1, bodies + 1)}
+    try:
+        with NatNetEmitter("3.0", ("127.0.0.1", data_port)) as emitter:
+            # Warm up until the bridge publishes (its Zenoh session may still be opening).
+            n = 0
+            deadline = time.monotonic() + 30
+            while not counts:
+                if time.monotonic() > deadline:
+                    raise SystemExit("the bridge published nothing within 30 s")
+                n += 1
+                sent[n] = time.perf_counter()
+                emitter.send_frame(n, time.time(), poses)
+                await asyncio.sleep(0.02)
+            await asyncio.sleep(0.5)
+            for table in (sent, first, last, counts):
+                table.clear()
+            period = 1.0 / rate
+            start = time.perf_counter()
+            total = int(seconds * rate)
+            for k in range(total):
+                n += 1
+                target = start + k * period
+                delay = target - time.perf_counter()
+                if delay > 0:
+                    await asyncio.sleep(delay)
+                sent[n] = time.perf_counter()
+                emitter.send_frame(n, time.time(), poses)
+            await asyncio.sleep(1.0)
+    finally:
+        await bus.close()
+    complete = sum(1 for f in sent if counts.get(f, 0) == bodies)
+    return list(first.values()), list(last.values()), len(sent), complete
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=15.0)
+    ap.add_argument("--bodies", type=int, default=10)
+    ap.add_argument("--rate", type=float, default=120.0)
+    args = ap.parse_args()
+    load = os.getloadavg()
+    router = free_port(socket.SOCK_STREAM)
+    data_port = free_port(socket.SOCK_DGRAM)
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Path(tmp) / "swarm.toml"
+        cfg.write_text(tomli_w.dumps(default_config(args.bodies)))
+        procs = [
+            subprocess.Popen(
+                [sys.executable, "-m", "swarm", "router", "--listen", f"tcp/127.0.0.1:{router}"],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        ]
+        try:
+            wait_tcp(router, 20)
+            procs.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "swarm",
+                        "mocap",
+                        "--config",
+                        str(cfg),
+                        "--data-port",
+                        str(data_port),
+                        "--natnet-version",
+                        "3.0",
+                        "--no-connect",
+                        "--bus",
+                        f"local:{router}",
+                    ],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+            first, last, frames, complete = asyncio.run(
+                measure(router, data_port, args.seconds, args.bodies, args.rate)
+            )
+        finally:
+            for p in reversed(procs):
+                p.terminate()
+                p.wait(10)
+    if not last:
+        print("no pose measured")
+        return 1
+    ms = 1000.0
+    rows = [
+        ("first pose of a frame", first),
+        (f"last pose of a frame ({args.bodies}th)", last),
+    ]
+    for label, values in rows:
+        print(
+            f"{label}: p50 {percentile(values, 50) * ms:.3f} ms, "
+            f"p99 {percentile(values, 99) * ms:.3f} ms, max {max(values) * ms:.3f} ms"
+        )
+    print(f"frames sent {frames}, complete (all {args.bodies} poses) {complete}")
+    p99 = percentile(last, 99) * ms
+    ok = p99 <= TARGET_P99_MS
+    lines = [
+        "# Mocap bridge latency: NatNet UDP in -> Zenoh out",
+        "",
+        f"`python bench/bench_mocap_latency.py --seconds {args.seconds:g} --bodies {args.bodies} "
+        f"--rate {args.rate:g}`: router and `swarm mocap` as processes on 127.0.0.1, NatNet 3.0 "
+        f"frames of {args.bodies} rigid bodies at {args.rate:g} Hz from the sim's emitter; "
+        "latency from just before `sendto` to the pose's arrival in a Zenoh subscriber in the "
+        "sending process (so it includes the router hop and the subscriber's own hand-off). "
+        f"Python {platform.python_version()} on {platform.machine()}, {os.cpu_count()} cores, "
+        f"load average {load[0]:.2f} before and {os.getloadavg()[0]:.2f} after the run.",
+        "",
+        "| pose | p50 (ms) | p99 (ms) | max (ms) | samples |",
+        "| --- | ---: | ---: | ---: | ---: |",
+        *[
+            f"| {label} | {percentile(v, 50) * ms:.3f} | {percentile(v, 99) * ms:.3f} | "
+            f"{max(v) * ms:.3f} | {len(v)} |"
+            for label, v in rows
+        ],
+        "",
+        f"Frames sent: {frames}; frames whose {args.bodies} poses all arrived: {complete}.",
+        "",
+        f"Target: p99 <= {TARGET_P99_MS} ms (last pose of a frame): {'met' if ok else 'NOT met'}.",
+        "",
+    ]
+    RESULT.parent.mkdir(parents=True, exist_ok=True)
+    RESULT.write_text("\n".join(lines))
+    print(f"wrote {RESULT}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
