@@ -22,12 +22,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import msgpack
 import tomli_w
 
 from sim.natnet_mocap import NatNetEmitter
 from swarm.bus import BusProfile, open_bus
 from swarm.config import default_config
-from swarm.protocol import Keys, Pose, decode
+from swarm.protocol import Keys, Status, decode
 
 TARGET_P99_MS = 2.0
 RESULT = Path(__file__).resolve().parent / "results" / "mocap_latency.md"
@@ -58,17 +59,19 @@ def percentile(values: list[float], q: float) -> float:
 
 async def measure(
     router: int, data_port: int, seconds: float, bodies: int, rate: float
-) -> tuple[list[float], list[float], int, int]:
+) -> tuple[list[float], list[float], int, int, dict[str, object]]:
     keys = Keys()
     bus = await open_bus(BusProfile.local(router))
     sent: dict[int, float] = {}
     first: dict[int, float] = {}
     last: dict[int, float] = {}
     counts: dict[int, int] = {}
+    status: dict[str, object] = {}
 
     def on_pose(key: str, payload: bytes) -> None:
         now = time.perf_counter()
-        frame = decode(payload, Pose).frame
+        # Only the frame number is needed: skip validation to keep the probe's own cost low.
+        frame = msgpack.unpackb(payload)["frame"]
         t0 = sent.get(frame)
         if t0 is None:
             return
@@ -77,6 +80,7 @@ async def measure(
         counts[frame] = counts.get(frame, 0) + 1
 
     bus.subscribe(keys.pose("*"), on_pose)
+    bus.subscribe(keys.status("mocap"), lambda k, p: status.update(decode(p, Status).fields))
     poses = {i: (0.3 * i, 0.2, 0.1 * i) for i in range(1, bodies + 1)}
     try:
         with NatNetEmitter("3.0", ("127.0.0.1", data_port)) as emitter:
@@ -104,11 +108,11 @@ async def measure(
                     await asyncio.sleep(delay)
                 sent[n] = time.perf_counter()
                 emitter.send_frame(n, time.time(), poses)
-            await asyncio.sleep(1.0)
+            await asyncio.sleep(1.5)  # the last poses, and a status covering the run
     finally:
         await bus.close()
     complete = sum(1 for f in sent if counts.get(f, 0) == bodies)
-    return list(first.values()), list(last.values()), len(sent), complete
+    return list(first.values()), list(last.values()), len(sent), complete, status
 
 
 def main() -> int:
@@ -146,6 +150,8 @@ def main() -> int:
                         "--natnet-version",
                         "3.0",
                         "--no-connect",
+                        "--status-period",
+                        "0.5",
                         "--bus",
                         f"local:{router}",
                     ],
@@ -153,7 +159,7 @@ def main() -> int:
                     stderr=subprocess.DEVNULL,
                 )
             )
-            first, last, frames, complete = asyncio.run(
+            first, last, frames, complete, status = asyncio.run(
                 measure(router, data_port, args.seconds, args.bodies, args.rate)
             )
         finally:
@@ -174,6 +180,8 @@ def main() -> int:
             f"p99 {percentile(values, 99) * ms:.3f} ms, max {max(values) * ms:.3f} ms"
         )
     print(f"frames sent {frames}, complete (all {args.bodies} poses) {complete}")
+    own = (status.get("processing_p50_ms"), status.get("processing_p99_ms"))
+    print(f"bridge's own processing (arrival to last put): p50 {own[0]} ms, p99 {own[1]} ms")
     p99 = percentile(last, 99) * ms
     ok = p99 <= TARGET_P99_MS
     lines = [
@@ -196,6 +204,9 @@ def main() -> int:
         ],
         "",
         f"Frames sent: {frames}; frames whose {args.bodies} poses all arrived: {complete}.",
+        "",
+        "The bridge's own share, from its status (datagram arrival to the frame's last Zenoh "
+        f"put): p50 {own[0]} ms, p99 {own[1]} ms.",
         "",
         f"Target: p99 <= {TARGET_P99_MS} ms (last pose of a frame): {'met' if ok else 'NOT met'}.",
         "",

@@ -417,10 +417,11 @@ class Segment:
     def sample_many(self, t: FloatArray) -> Jet:
         u, u1, u2 = self.clock(np.asarray(t, dtype=np.float64))
         j = self.path.at(u)
+        # "+ 0.0" turns the -0.0 of a negative derivative times a zero rate into 0.0.
         return Jet(
             j.value,
-            j.d1 * u1[:, None],
-            j.d2 * (u1 * u1)[:, None] + j.d1 * u2[:, None],
+            j.d1 * u1[:, None] + 0.0,
+            j.d2 * (u1 * u1)[:, None] + j.d1 * u2[:, None] + 0.0,
         )
 
 

@@ -21,12 +21,13 @@ import contextlib
 import logging
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from mocap_bridge.axes import UpAxis, floor_pose, quaternion_norm
 from mocap_bridge.client import ClientSettings, NatNetClient
 from mocap_bridge.session import Event, FrameReceived, NatNetSession
+from mocap_bridge.stats import Window
 from swarm.bus import Bus, BusProfile, open_bus
 from swarm.config import SwarmConfig
 from swarm.protocol import Keys, Pose, Status, encode
@@ -65,8 +66,10 @@ class MocapBridge:
         keys: Keys,
         bodies: Mapping[int, str],
         settings: BridgeSettings | None = None,
+        clock: Callable[[], float] = time.time,
     ) -> None:
         self.bus = bus
+        self.clock = clock
         self.keys = keys
         self.bodies = dict(bodies)
         self.settings = settings or BridgeSettings()
@@ -76,6 +79,7 @@ class MocapBridge:
         self.unmapped = 0
         self.invalid = 0
         self.unmapped_ids: set[int] = set()
+        self.processing_s = Window()  # datagram arrival to the frame's last put
 
     @classmethod
     def from_config(
@@ -123,6 +127,8 @@ class MocapBridge:
             self.bus.put(key, encode(pose))
             sent += 1
         self.published += sent
+        if sent:
+            self.processing_s.add(self.clock() - event.received_at)
         return sent
 
     def status(self, now: float, session: NatNetSession) -> Status:
@@ -137,6 +143,10 @@ class MocapBridge:
             invalid=self.invalid,
             up_axis=self.settings.up_axis.value,
         )
+        p50, p99 = self.processing_s.percentile(50), self.processing_s.percentile(99)
+        if p50 is not None and p99 is not None:
+            fields["processing_p50_ms"] = round(p50 * 1000.0, 3)
+            fields["processing_p99_ms"] = round(p99 * 1000.0, 3)
         if self.unmapped_ids:
             fields["unmapped_ids"] = ",".join(str(i) for i in sorted(self.unmapped_ids))[:200]
         return Status(source=self.settings.source, role="mocap", stamp=now, fields=fields)

@@ -142,6 +142,29 @@ def sim(
     run_until_signal(main)
 
 
+bench_app = typer.Typer(help="Benchmarks that run the simulated swarm.", no_args_is_help=True)
+
+
+@bench_app.command("formations")
+def bench_formations(
+    out: Annotated[Path, typer.Option(help="Where formations.md and figures go.")] = Path(
+        "bench/results"
+    ),
+    only: Annotated[
+        str | None, typer.Option(help="Comma-separated formation names (default: all seven).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of starts and noise.")] = 3,
+    duration: Annotated[float | None, typer.Option(help="Override every run's length (s).")] = None,
+) -> None:
+    """The report's seven formations, its scheme against ours, side by side."""
+    from sim.bench import FORMATIONS, run_bench
+
+    names = [n.strip() for n in only.split(",")] if only else list(FORMATIONS)
+    report = run_bench(out, names, seed, duration)
+    typer.echo(report.read_text())
+
+
 def register(app: typer.Typer) -> None:
     app.command("world")(world)
     app.command("sim")(sim)
+    app.add_typer(bench_app, name="bench")

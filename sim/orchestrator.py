@@ -195,9 +195,12 @@ class Child:
         return self.proc.returncode
 
 
-def describe_formation(config_path: Path, formation: str) -> dict[str, Any]:
+def describe_formation(
+    config_path: Path, formation: str, leader_args: list[str]
+) -> dict[str, Any]:
+    argv = ["leader", "--config", str(config_path), "--formation", formation, *leader_args]
     res = subprocess.run(
-        swarm_cmd("leader", "--config", str(config_path), "--formation", formation, "--describe"),
+        swarm_cmd(*argv, "--describe"),
         capture_output=True,
         text=True,
         check=False,
@@ -325,7 +328,7 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
     data = _effective_config(opts)
     cfg_path = out / "swarm.toml"
     _write_config(cfg_path, data)
-    plan = describe_formation(cfg_path, opts.formation)
+    plan = describe_formation(cfg_path, opts.formation, opts.leader_args)
     if plan.get("graph"):
         data["graph"] = plan["graph"]
         _write_config(cfg_path, data)

@@ -232,9 +232,10 @@ class DdsDriver:
             snap, rejected, command = self._snapshot, self._rejected, self._command
         now = time.monotonic()
         extra: dict[str, Any] = {
-            "topic": self.options.cmd_topic,
-            "type": "TwistStamped" if self.options.stamped else "Twist",
+            "namespace": self.options.namespace,
             "domain": self.options.domain,
+            "stamped": self.options.stamped,
+            "topic": self.options.cmd_topic,
             "matched_subscribers": snap.matched,
             "published": snap.published,
             "errors": snap.errors,
@@ -245,7 +246,7 @@ class DdsDriver:
             extra["odometry_age_s"] = now - snap.odometry_at
             extra["odometry_twist"] = snap.odometry_twist
         if snap.failure is not None:
-            extra["failure"] = snap.failure
+            extra["error"] = snap.failure
         return Telemetry(
             connected=snap.matched > 0 and snap.failure is None,
             odometry=snap.odometry,

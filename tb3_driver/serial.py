@@ -9,8 +9,9 @@ it. `send()` only puts the command on the worker's queue (the worker keeps the n
 so it never blocks the event loop.
 
 The worker, in order:
-1. opens the port exclusively (an flock, which pyserial's `exclusive` honours too, and
-   TIOCEXCL, which keeps other programs such as a stray turtlebot3_node out);
+1. opens the port exclusively: an flock (which pyserial's `exclusive=True` honours too),
+   and TIOCEXCL, which makes the kernel refuse further opens by anyone but root, such as
+   a turtlebot3_node started by mistake;
 2. reads the model number at address 0 (the connection test), the model information and
    the firmware version, and refuses what it does not know with a DriverError saying why;
 3. changes the heartbeat (address 19) at `heartbeat_hz` (default 20 Hz, at least 10) and
@@ -23,7 +24,7 @@ The worker, in order:
 
 Every transaction whose reply is missing, short or corrupt is retried (`retries`, default
 3). When a transaction still fails, the worker writes zero (best effort), stops changing
-the heartbeat, so the firmware zeroes the wheels within 0.5 s even if the zero was lost,
+the heartbeat, so the firmware zeroes the wheels within about 0.52 s even if the zero was lost,
 closes the port, and records a DriverError that `telemetry()` reports (connected False,
 extra["error"]). `stop()` writes zero and releases the port; an exit hook does the same
 if the process ends without `stop()`. A killed process cannot do anything: that case is
@@ -383,7 +384,7 @@ class SerialDriver:
         else:
             error = DriverError(
                 f"OpenCR on {self.settings.port}: {exc}; gave up, commanded zero and stopped "
-                "the heartbeat (the firmware stops the wheels within 0.5 s)"
+                "the heartbeat (the firmware stops the wheels within about 0.5 s)"
             )
         self._error = error
         extra = dict(self._telemetry.extra)

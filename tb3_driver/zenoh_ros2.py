@@ -194,8 +194,9 @@ class ZenohRos2Driver:
         fresh = self._odometry_at is not None and now - self._odometry_at < ODOMETRY_FRESH_S
         extra: dict[str, Any] = {
             "flavour": self.options.flavour,
+            "namespace": self.options.namespace,
+            "stamped": self.options.stamped,
             "key": self.key,
-            "type": "TwistStamped" if self.options.stamped else "Twist",
             "published": self._published,
             "errors": self._errors,
             "decode_errors": self._decode_errors,
@@ -203,6 +204,7 @@ class ZenohRos2Driver:
             "command": self._command,
         }
         if self.options.flavour == "rmw":
+            extra["domain"] = self.options.domain
             extra["robot_subscribers"] = len(self._robot_subscribers)
         if self._odometry_at is not None:
             extra["odometry_age_s"] = now - self._odometry_at

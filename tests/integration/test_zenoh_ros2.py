@@ -9,11 +9,12 @@ loopback.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import socket
 import threading
 import time
-from collections.abc import Callable, Coroutine, Iterator
+from collections.abc import AsyncIterator, Callable, Coroutine, Iterator
 from typing import Any
 
 import pytest
@@ -79,6 +80,20 @@ def odometry(x: float, y: float, yaw: float) -> bytes:
     )
 
 
+@contextlib.asynccontextmanager
+async def two_sessions(port: int) -> AsyncIterator[tuple[Bus, Bus]]:
+    """The robot's session and ours, both clients of the test router, closed whatever happens."""
+    robot = await open_bus(BusProfile.local(port))
+    try:
+        ours = await open_bus(BusProfile.local(port))
+        try:
+            yield robot, ours
+        finally:
+            await ours.close()
+    finally:
+        await robot.close()
+
+
 async def publish_odometry(bus: Bus, key: str, payload: bytes) -> None:
     """What the robot does all the time: odometry at 20 Hz."""
     while True:
@@ -88,8 +103,10 @@ async def publish_odometry(bus: Bus, key: str, payload: bytes) -> None:
 
 def test_bridge_flavour_end_to_end(router: int) -> None:
     async def body() -> None:
-        robot = await open_bus(BusProfile.local(router))
-        ours = await open_bus(BusProfile.local(router))
+        async with two_sessions(router) as (robot, ours):
+            await scenario(robot, ours)
+
+    async def scenario(robot: Bus, ours: Bus) -> None:
         received: list[tuple[str, bytes]] = []
         robot.subscribe("tb3_1/cmd_vel", lambda key, payload: received.append((key, payload)))
         driver = Watchdog(create("tb3_1", {"namespace": "tb3_1"}, ours), timeout_s=5.0)
@@ -114,8 +131,6 @@ def test_bridge_flavour_end_to_end(router: int) -> None:
         finally:
             await driver.stop()
         await until(lambda: commands()[-1] == cdr.Twist(), "the final zero")
-        await ours.close()
-        await robot.close()
 
     run(body)
 
@@ -132,11 +147,13 @@ def test_rmw_flavour_end_to_end(router: int, stamped: bool, type_name: str, type
     key = f"30/tb3_1/cmd_vel/{type_name}/{type_hash}"
 
     async def body() -> None:
-        robot = await open_bus(BusProfile.local(router))
-        ours = await open_bus(BusProfile.local(router))
+        async with two_sessions(router) as (robot, ours):
+            await scenario(robot, ours)
+
+    async def scenario(robot: Bus, ours: Bus) -> None:
         received: list[tuple[str, bytes]] = []
-        # rmw_zenoh's subscriber listens on the exact key; listen wider to see mistakes.
-        robot.subscribe("30/**", lambda k, p: received.append((k, p)))
+        # rmw_zenoh listens on the exact key; listen to any type and hash to see mistakes.
+        robot.subscribe("30/tb3_1/cmd_vel/**", lambda k, p: received.append((k, p)))
         token = robot.declare_token(
             "@ros2_lv/30/aac3178e146ba6f1fc6e6a4085e77f21/0/11/MS/%/%tb3_1/turtlebot3_node/"
             f"%tb3_1%cmd_vel/{type_name}/{type_hash}/::,10:,:,:,,"
@@ -173,7 +190,5 @@ def test_rmw_flavour_end_to_end(router: int, stamped: bool, type_name: str, type
         finally:
             await driver.stop()
         await until(lambda: commands()[-1] == cdr.Twist(), "the final zero")
-        await ours.close()
-        await robot.close()
 
     run(body)

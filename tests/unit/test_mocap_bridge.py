@@ -58,7 +58,7 @@ def test_maps_ids_filters_untracked_and_unknown_and_stamps_source_time() -> None
     async def run() -> None:
         bus = MemoryBus()
         got = collect(bus)
-        bridge = MocapBridge(bus, KEYS, {1: "tb3_1", 2: "tb3_2"})
+        bridge = MocapBridge(bus, KEYS, {1: "tb3_1", 2: "tb3_2"}, clock=lambda: 100.0015)
         frame = FrameOfData(
             42,
             rigid_bodies=(
@@ -75,6 +75,9 @@ def test_maps_ids_filters_untracked_and_unknown_and_stamps_source_time() -> None
         assert pose.stamp == pytest.approx(99.996)  # arrival minus Motive's latency
         assert (bridge.published, bridge.untracked, bridge.unmapped) == (1, 1, 1)
         assert bridge.unmapped_ids == {9}
+        fields = bridge.status(101.0, NatNetSession()).fields
+        assert fields["processing_p50_ms"] == pytest.approx(1.5)  # arrival to last put
+        assert fields["unmapped_ids"] == "9" and fields["natnet_version"] == "unknown"
 
     asyncio.run(run())
 

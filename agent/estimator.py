@@ -1,0 +1,362 @@
+"""Pose estimator: an extended Kalman filter on the unicycle, fed by mocap poses and commands.
+
+Theory of operation.
+- State (x, y, theta) with a 3x3 covariance. Between measurements it is predicted with the
+  unicycle driven by the (v, w) the driver was actually sent, integrated exactly over each
+  constant-command segment (`unicycle_step`), so through a gap the robot is followed along
+  its arc, not along a tangent. Process noise grows with time and with speed (wheel slip,
+  motor lag and saturation), so the covariance says how far the prediction can be trusted.
+- A measurement (x, y, yaw) corrects the state; the yaw innovation is wrapped to (-pi, pi].
+  Before that it must pass two gates, either of which rejects it, counted by reason:
+  a physical one, "jump": it lies farther from the last accepted pose than the robot could
+  have moved at `max_speed_mps` / `max_turn_radps` since then, plus a noise margin;
+  and a statistical one, "gate": its Mahalanobis distance under the innovation covariance
+  exceeds the chi-square bound (3 degrees of freedom).
+- Recovery. Rejections that agree with one another (each within the physical bound of the
+  one before) form a candidate track; after `reset_after_rejections` of them the filter
+  re-initialises on the latest ("reset"), so a robot that was carried elsewhere, or a filter
+  that drifted, is not locked out forever, while scattered glitches never reset it.
+  After a gap longer than `gap_limit_s` the prediction is not trusted: the next pose that
+  passes the physical bound re-initialises the filter ("reinit") without the chi-square gate.
+- Status, from the age of the last accepted pose: "tracking" (fresh), "predicting" (in a gap,
+  the estimate is the prediction), "lost" (older than `gap_limit_s`, or no pose yet): the
+  agent must stop. It returns to "tracking" by itself with the next accepted pose.
+- Time. Nothing here reads a clock: every call carries the time, all on one clock (the
+  agent's monotonic loop clock). `command(v, w, t)` records that from t on the robot is
+  driven at (v, w); `update(..., t)` takes the measurement time, which may lie slightly in
+  the past (mocap and transport latency). The filter keeps the posterior at an anchor time
+  and the log of commands since then, and predicts lazily from the anchor. A late
+  measurement is thereby applied at the time it was taken (predict from the anchor to t,
+  correct, and the commands after t are replayed on the next query), not at its receipt.
+  The anchor follows the newest accepted pose, and the log is folded into the anchor once
+  older than `history_s`, which bounds the work per call. A measurement older than the
+  anchor is applied at the anchor time ("late", counted); one older than the last accepted
+  pose is out of order and dropped ("stale"). Callers without a latency estimate may pass
+  the receipt time: the filter is then a few milliseconds behind, nothing worse.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from swarm.geometry import FloatArray, unicycle_step, wrap_angle
+
+Status = Literal["tracking", "predicting", "lost"]
+Reason = Literal["init", "ok", "late", "reinit", "reset", "jump", "gate", "stale", "invalid"]
+
+CHI2_3DOF_999 = 16.27  # 99.9 % quantile of chi-square with 3 degrees of freedom
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    gap_limit_s: float = 0.5  # beyond this without an accepted pose: "lost", the robot stops
+    tracking_age_s: float = 0.1  # an accepted pose younger than this: "tracking"
+    history_s: float = 0.25  # how far back a late measurement is applied at its own time
+    measurement_std_m: float = 0.002
+    measurement_std_rad: float = 0.005
+    # Process noise: velocity errors as white noise, std = floor + ratio * |commanded|.
+    speed_noise_mps: float = 0.01
+    speed_noise_ratio: float = 0.2
+    turn_noise_radps: float = 0.05
+    turn_noise_ratio: float = 0.2
+    # Physical jump bound: what the robot can do between two accepted poses, plus margins.
+    max_speed_mps: float = 0.3
+    max_turn_radps: float = 4.0
+    jump_margin_m: float = 0.03
+    jump_margin_rad: float = 0.3
+    gate_chi2: float = CHI2_3DOF_999
+    reset_after_rejections: int = 10
+
+
+def check_config(c: FilterConfig) -> list[str]:
+    """Problems with a filter configuration (empty when usable)."""
+    problems = []
+    for name in (
+        "gap_limit_s",
+        "tracking_age_s",
+        "measurement_std_m",
+        "measurement_std_rad",
+        "max_speed_mps",
+        "max_turn_radps",
+        "gate_chi2",
+    ):
+        if not getattr(c, name) > 0:
+            problems.append(f"{name} must be > 0")
+    if c.tracking_age_s > c.gap_limit_s:
+        problems.append("tracking_age_s must not exceed gap_limit_s")
+    if c.history_s < 0:
+        problems.append("history_s must be >= 0")
+    if c.reset_after_rejections < 1:
+        problems.append("reset_after_rejections must be >= 1")
+    return problems
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    accepted: bool
+    reason: Reason
+    mahalanobis2: float = math.nan  # squared Mahalanobis distance of the innovation
+    jump_m: float = math.nan  # distance from the last accepted pose
+
+
+@dataclass(frozen=True)
+class Estimate:
+    x: float
+    y: float
+    theta: float
+    std_xy: float  # std along the worst direction of the position covariance (m)
+    std_theta: float
+    age_s: float  # since the last accepted pose (inf when there has been none)
+    status: Status
+
+    @property
+    def usable(self) -> bool:
+        return self.status != "lost"
+
+    def pose(self) -> FloatArray:
+        return np.array([self.x, self.y, self.theta])
+
+
+@dataclass(frozen=True)
+class FilterStats:
+    accepted: int
+    rejected_jump: int
+    rejected_gate: int
+    stale: int
+    late: int
+    invalid: int
+    reinits: int
+    resets: int
+
+
+@dataclass(frozen=True)
+class _Fix:
+    """An accepted (or candidate) measurement: its time and values."""
+
+    t: float
+    x: float
+    y: float
+    yaw: float
+
+
+@dataclass(frozen=True)
+class _Segment:
+    t: float  # the command (v, w) applies from t on
+    v: float
+    w: float
+
+
+def _within_reach(a: _Fix, b: _Fix, c: FilterConfig) -> tuple[bool, float]:
+    """Whether pose b could follow pose a physically; and the distance between them."""
+    dt = max(0.0, b.t - a.t)
+    dist = math.hypot(b.x - a.x, b.y - a.y)
+    turn = abs(wrap_angle(b.yaw - a.yaw))
+    ok = (
+        dist <= c.max_speed_mps * dt + c.jump_margin_m
+        and turn <= c.max_turn_radps * dt + c.jump_margin_rad
+    )
+    return ok, dist
+
+
+def _predict(
+    x: FloatArray, p: FloatArray, v: float, w: float, dt: float, c: FilterConfig
+) -> tuple[FloatArray, FloatArray]:
+    """One constant-command segment: exact arc for the mean, linearised for the covariance."""
+    if dt <= 0.0:
+        return x, p
+    x0, y0, th0 = float(x[0]), float(x[1]), float(x[2])
+    x1, y1, th1 = unicycle_step(x0, y0, th0, v, w, dt)
+    # The exact arc's derivative with respect to the initial heading is the displacement
+    # turned by +90 deg; this holds for straight segments too.
+    f = np.array([[1.0, 0.0, -(y1 - y0)], [0.0, 1.0, x1 - x0], [0.0, 0.0, 1.0]])
+    mid = th0 + 0.5 * w * dt
+    g = np.array([[math.cos(mid), 0.0], [math.sin(mid), 0.0], [0.0, 1.0]])
+    sv = c.speed_noise_mps + c.speed_noise_ratio * abs(v)
+    sw = c.turn_noise_radps + c.turn_noise_ratio * abs(w)
+    q = (g * np.array([sv * sv, sw * sw])) @ g.T * dt
+    return np.array([x1, y1, th1]), f @ p @ f.T + q
+
+
+class PoseFilter:
+    """The filter of one robot. Not thread-safe; call from one loop."""
+
+    def __init__(self, config: FilterConfig | None = None) -> None:
+        self.cfg = config or FilterConfig()
+        problems = check_config(self.cfg)
+        if problems:
+            raise ValueError("; ".join(problems))
+        c = self.cfg
+        self._r = np.diag([c.measurement_std_m**2, c.measurement_std_m**2, c.measurement_std_rad**2])
+        self._x: FloatArray | None = None  # posterior at the anchor time
+        self._p = self._r.copy()
+        self._t = 0.0  # anchor time
+        self._cmd = (0.0, 0.0)  # command in effect at the anchor time
+        self._log: deque[_Segment] = deque()  # commands after the anchor, in time order
+        self._last_cmd_t = -math.inf
+        self._fix: _Fix | None = None  # last accepted measurement
+        self._candidate: _Fix | None = None  # last rejected one, and how many agree
+        self._candidate_count = 0
+        self._n = dict.fromkeys(FilterStats.__dataclass_fields__, 0)
+
+    # ---- inputs ----
+
+    def command(self, v: float, w: float, t: float) -> None:
+        """From time t on the robot is driven at (v, w) (what the driver was just sent)."""
+        if not (math.isfinite(v) and math.isfinite(w) and math.isfinite(t)):
+            raise ValueError(f"command must be finite, got v={v}, w={w}, t={t}")
+        t = max(t, self._last_cmd_t)  # a clock never runs backwards; keep the log ordered
+        self._last_cmd_t = t
+        if self._x is None or t <= self._t:
+            self._cmd = (v, w)
+            if self._x is None:
+                return
+            # A command at (or before) the anchor replaces what was in effect there.
+            self._log.clear()
+            return
+        if self._log and self._log[-1].t == t:
+            self._log.pop()
+        self._log.append(_Segment(t, v, w))
+        self._fold(t - self.cfg.history_s)
+
+    def update(self, x: float, y: float, yaw: float, t: float) -> UpdateResult:
+        """Fuse a measured pose taken at time t."""
+        if not all(math.isfinite(a) for a in (x, y, yaw, t)):
+            self._n["invalid"] += 1
+            return UpdateResult(False, "invalid")
+        z = _Fix(t, x, y, wrap_angle(yaw))
+        if self._x is None or self._fix is None:
+            self._reinitialise(z)
+            return UpdateResult(True, "init")
+        if t < self._fix.t:
+            self._n["stale"] += 1
+            return UpdateResult(False, "stale")
+
+        c = self.cfg
+        reachable, dist = _within_reach(self._fix, z, c)
+        if t - self._fix.t > c.gap_limit_s and reachable:
+            self._n["reinits"] += 1
+            self._reinitialise(z)
+            return UpdateResult(True, "reinit", jump_m=dist)
+
+        late = t < self._t
+        t_eff = max(t, self._t)
+        prior_x, prior_p = self._propagate(t_eff)
+        nu = np.array([x - prior_x[0], y - prior_x[1], wrap_angle(z.yaw - float(prior_x[2]))])
+        s = prior_p + self._r
+        s_inv = np.linalg.inv(s)
+        d2 = float(nu @ s_inv @ nu)
+
+        if not reachable or d2 > c.gate_chi2:
+            reason: Reason = "jump" if not reachable else "gate"
+            self._n["rejected_jump" if not reachable else "rejected_gate"] += 1
+            if self._note_rejection(z):
+                self._n["resets"] += 1
+                self._reinitialise(z)
+                return UpdateResult(True, "reset", d2, dist)
+            return UpdateResult(False, reason, d2, dist)
+
+        k = prior_p @ s_inv
+        post_x = prior_x + k @ nu
+        post_x[2] = wrap_angle(float(post_x[2]))
+        i_k = np.eye(3) - k
+        post_p = i_k @ prior_p @ i_k.T + k @ self._r @ k.T  # Joseph form: stays symmetric PD
+        self._move_anchor(t_eff, post_x, post_p)
+        self._fix = z
+        self._candidate, self._candidate_count = None, 0
+        self._n["accepted"] += 1
+        if late:
+            self._n["late"] += 1
+            return UpdateResult(True, "late", d2, dist)
+        return UpdateResult(True, "ok", d2, dist)
+
+    # ---- outputs ----
+
+    def estimate(self, now: float) -> Estimate:
+        """The pose predicted to `now`, its confidence and the status."""
+        if self._x is None or self._fix is None:
+            return Estimate(math.nan, math.nan, math.nan, math.inf, math.inf, math.inf, "lost")
+        x, p = self._propagate(max(now, self._t))
+        age = max(0.0, now - self._fix.t)
+        c = self.cfg
+        status: Status = (
+            "tracking"
+            if age <= c.tracking_age_s
+            else ("predicting" if age <= c.gap_limit_s else "lost")
+        )
+        return Estimate(
+            float(x[0]),
+            float(x[1]),
+            float(x[2]),
+            _largest_std(p),
+            math.sqrt(max(0.0, float(p[2, 2]))),
+            age,
+            status,
+        )
+
+    @property
+    def stats(self) -> FilterStats:
+        return FilterStats(**self._n)
+
+    # ---- internals ----
+
+    def _note_rejection(self, z: _Fix) -> bool:
+        """Track consistent rejections; True when there are enough of them to reset."""
+        if self._candidate is not None and _within_reach(self._candidate, z, self.cfg)[0]:
+            self._candidate_count += 1
+        else:
+            self._candidate_count = 1
+        self._candidate = z
+        return self._candidate_count >= self.cfg.reset_after_rejections
+
+    def _reinitialise(self, z: _Fix) -> None:
+        self._move_anchor(z.t, np.array([z.x, z.y, z.yaw]), self._r.copy())
+        self._fix = z
+        self._candidate, self._candidate_count = None, 0
+
+    def _segments(self, t_end: float) -> list[tuple[float, float, float]]:
+        """(v, w, dt) pieces from the anchor to t_end."""
+        out = []
+        t, (v, w) = self._t, self._cmd
+        for seg in self._log:
+            if seg.t >= t_end:
+                break
+            out.append((v, w, seg.t - t))
+            t, v, w = seg.t, seg.v, seg.w
+        out.append((v, w, t_end - t))
+        return out
+
+    def _propagate(self, t_end: float) -> tuple[FloatArray, FloatArray]:
+        assert self._x is not None
+        x, p = self._x, self._p
+        for v, w, dt in self._segments(t_end):
+            x, p = _predict(x, p, v, w, dt, self.cfg)
+        return x, p
+
+    def _move_anchor(self, t: float, x: FloatArray, p: FloatArray) -> None:
+        """Make (x, p) the posterior at time t; commands before t are then in the past."""
+        while self._log and self._log[0].t <= t:
+            seg = self._log.popleft()
+            self._cmd = (seg.v, seg.w)
+        self._x, self._p, self._t = x, p, t
+
+    def _fold(self, before: float) -> None:
+        """Advance the anchor over logged commands older than `before` (bounds the replay)."""
+        if self._x is None:
+            return
+        while self._log and self._log[0].t < before:
+            seg = self._log[0]
+            x, p = _predict(self._x, self._p, *self._cmd, seg.t - self._t, self.cfg)
+            self._move_anchor(seg.t, x, p)
+
+
+def _largest_std(p: FloatArray) -> float:
+    """Square root of the largest eigenvalue of the 2x2 position block (closed form)."""
+    a, b, d = float(p[0, 0]), float(p[0, 1]), float(p[1, 1])
+    half_trace = 0.5 * (a + d)
+    root = math.sqrt(max(0.0, 0.25 * (a - d) ** 2 + b * b))
+    return math.sqrt(max(0.0, half_trace + root))

@@ -1,0 +1,330 @@
+"""The consensus estimator (report eqs. 3.35, 3.36) in closed loop over a whole graph.
+
+`simulate` runs every agent synchronously with `consensus_step` exactly as agent/runtime.py
+calls it: each tick propagates the agent's estimate by its previous rate over the elapsed
+time, and reads its neighbours' last published (xi, rate), one tick old (age = dt). The
+informed agent hears the leader's xi_d, also one tick old.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+
+from agent.consensus import (
+    THETA,
+    Neighbour,
+    consensus_rate,
+    consensus_step,
+    difference,
+    extrapolate,
+    propagate,
+)
+from swarm import graph
+
+KAPPA = 1.5  # the swarm file's default
+DT = 1.0 / 50.0  # the default control rate
+ZERO = np.zeros(4)
+
+
+@dataclass
+class Run:
+    converged_at: float | None  # start of the first `hold_s` with every agent within tolerance
+    final_error: float
+    max_theta_excursion: float  # largest |wrap(theta_i - theta_ref)| seen, for short-way checks
+
+
+def simulate(
+    n: int,
+    edges: list[tuple[int, int]],
+    informed: int | None,
+    xi0: list[np.ndarray],
+    xi_d0: np.ndarray,
+    rate_d: np.ndarray,
+    horizon_s: float = 60.0,
+    tol: float = 1e-3,
+    theta_ref: float = 0.0,
+    hold_s: float = 2.0,
+) -> Run:
+    a = graph.adjacency(n, edges)
+    nbrs = [graph.neighbours(a, i) for i in range(n)]
+    xi = [np.array(x, dtype=np.float64) for x in xi0]
+    rate = [np.zeros(4) for _ in range(n)]
+    published: list[tuple[np.ndarray, np.ndarray]] | None = None
+    excursion = 0.0
+    err = math.inf
+    inside_since: float | None = None
+    for k in range(int(horizon_s / DT)):
+        t = k * DT
+        leader = Neighbour(propagate(xi_d0, rate_d, t - DT), rate_d, DT)
+        results = []
+        for i in range(n):
+            heard = [] if published is None else [Neighbour(*published[j], DT) for j in nbrs[i]]
+            results.append(
+                consensus_step(
+                    xi[i],
+                    rate[i],
+                    DT if k else 0.0,
+                    heard,
+                    leader if i == informed else None,
+                    KAPPA,
+                )
+            )
+        xi = [r.xi for r in results]
+        rate = [r.xi_rate for r in results]
+        published = [(r.xi.copy(), r.xi_rate.copy()) for r in results]
+        for x in xi:
+            excursion = max(excursion, abs(math.remainder(float(x[THETA]) - theta_ref, math.tau)))
+        if informed is None:  # leaderless: agreement among the agents
+            err = max(float(np.abs(difference(x, xi[0])).max()) for x in xi)
+        else:
+            xi_d = propagate(xi_d0, rate_d, t)
+            err = max(float(np.abs(difference(x, xi_d)).max()) for x in xi)
+        # An oscillating, diverging estimate crosses zero now and then: demand it stays.
+        if err >= tol:
+            inside_since = None
+        elif inside_since is None:
+            inside_since = t
+        elif t - inside_since >= hold_s:
+            return Run(inside_since, err, excursion)
+        if not err < 1e3:  # diverged: stop early, the caller's assertion reports it
+            break
+    return Run(None, err, excursion)
+
+
+@st.composite
+def connected_graphs(draw: st.DrawFn, min_n: int, max_n: int) -> tuple[int, list[tuple[int, int]]]:
+    n = draw(st.integers(min_n, max_n))
+    order = draw(st.permutations(list(range(n))))
+    # A random spanning tree (each node joins an earlier one) keeps it connected...
+    edges = {tuple(sorted((order[i], order[draw(st.integers(0, i - 1))]))) for i in range(1, n)}
+    # ...and random extra edges make every connected graph reachable.
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    extra = draw(st.lists(st.booleans(), min_size=len(pairs), max_size=len(pairs)))
+    edges |= {p for p, keep in zip(pairs, extra, strict=True) if keep and draw(st.booleans())}
+    return n, sorted((int(i), int(j)) for i, j in edges)
+
+
+def xi_values() -> st.SearchStrategy[np.ndarray]:
+    # theta is drawn near +-pi half of the time, so wrapping is exercised.
+    theta = st.one_of(
+        st.floats(-math.pi, math.pi),
+        st.floats(math.pi - 0.05, math.pi),
+        st.floats(-math.pi, -math.pi + 0.05),
+    )
+    return st.builds(
+        lambda x, y, th, s: np.array([x, y, th, s]),
+        st.floats(-3, 3),
+        st.floats(-3, 3),
+        theta,
+        st.floats(0.5, 2.0),
+    )
+
+
+def leader_rates() -> st.SearchStrategy[np.ndarray]:
+    ramp = st.builds(
+        lambda vx, vy, w, s: np.array([vx, vy, w, s]),
+        st.floats(-0.1, 0.1),
+        st.floats(-0.1, 0.1),
+        st.floats(-0.5, 0.5),
+        st.floats(-0.01, 0.01),
+    )
+    return st.one_of(st.just(ZERO), ramp)
+
+
+@st.composite
+def scenarios(
+    draw: st.DrawFn, min_n: int, max_n: int
+) -> tuple[int, list[tuple[int, int]], int, list[np.ndarray], np.ndarray, np.ndarray]:
+    n, edges = draw(connected_graphs(min_n, max_n))
+    informed = draw(st.integers(0, n - 1))
+    xi0 = [draw(xi_values()) for _ in range(n)]
+    return n, edges, informed, xi0, draw(xi_values()), draw(leader_rates())
+
+
+def _path_example(static: bool) -> tuple[int, list[tuple[int, int]], int, list[np.ndarray], np.ndarray, np.ndarray]:
+    n = 8
+    rng = np.random.default_rng(0)
+    xi0 = [np.array([*rng.uniform(-1, 1, 3), 1.0]) for _ in range(n)]
+    rate = ZERO if static else np.array([0.05, 0.0, 0.2, 0.0])
+    return n, [(i, i + 1) for i in range(n - 1)], 0, xi0, np.array([0.0, 0.0, 3.1, 1.0]), rate
+
+
+Scenario = tuple[int, list[tuple[int, int]], int, list[np.ndarray], np.ndarray, np.ndarray]
+
+
+def assert_converges(scenario: Scenario) -> None:
+    n, edges, informed, xi0, xi_d0, rate_d = scenario
+    run = simulate(n, edges, informed, xi0, xi_d0, rate_d)
+    assert run.converged_at is not None, f"no convergence: final error {run.final_error:.3g}"
+
+
+@settings(max_examples=60, deadline=None)
+@given(scenarios(2, 5))
+def test_converges_to_xi_d_on_random_connected_graphs_up_to_5(scenario: Scenario) -> None:
+    assert_converges(scenario)
+
+
+@pytest.mark.xfail(
+    reason="BUG: with one-tick-old neighbour rates the discrete law is unstable on long "
+    "bipartite graphs: an 8-robot path informed at one end diverges at 50 Hz, kappa 1.5 "
+    "(linearised spectral radius 1.011; 0.4 % of 7-node graphs are unstable too)",
+    strict=True,
+)
+@settings(max_examples=25, deadline=None)
+@given(scenarios(2, 8))
+@example(_path_example(static=True))
+@example(_path_example(static=False))
+def test_converges_to_xi_d_on_random_connected_graphs_up_to_8(scenario: Scenario) -> None:
+    assert_converges(scenario)
+
+
+@pytest.mark.parametrize("informed", [0, 3, 5])
+def test_ring_of_six_converges_on_a_ramp(informed: int) -> None:
+    n = 6
+    xi0 = [np.array([0.5 * i, -0.3 * i, math.pi - 0.1 * i, 1.0 + 0.1 * i]) for i in range(n)]
+    run = simulate(
+        n,
+        [(i, (i + 1) % n) for i in range(n)],
+        informed,
+        xi0,
+        np.array([1.0, 2.0, -3.0, 1.0]),
+        np.array([0.05, -0.02, 0.21, 0.0]),
+    )
+    assert run.converged_at is not None
+
+
+# ---- angle wrapping ----
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(1e-6, 0.5), st.floats(-0.4, 0.4))
+def test_informed_pair_across_pi_converges_the_short_way(eps: float, offset: float) -> None:
+    # Both agents and the leader sit near +-pi: the way round through 0 is never taken.
+    xi0 = [np.array([0.0, 0.0, math.pi - eps, 1.0]), np.array([0.0, 0.0, -math.pi + eps, 1.0])]
+    xi_d = np.array([0.0, 0.0, math.remainder(math.pi + offset * eps, math.tau), 1.0])
+    run = simulate(2, [(0, 1)], 0, xi0, xi_d, ZERO, theta_ref=math.pi)
+    assert run.converged_at is not None
+    assert run.max_theta_excursion < 2 * eps + 1e-9
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(1e-6, 0.5))
+def test_leaderless_triangle_across_pi_agrees_the_short_way(eps: float) -> None:
+    xi0 = [np.array([0.0, 0.0, th, 1.0]) for th in (math.pi - eps, -math.pi + eps, math.pi)]
+    run = simulate(3, [(0, 1), (1, 2), (0, 2)], None, xi0, ZERO, ZERO, theta_ref=math.pi)
+    assert run.converged_at is not None
+    assert run.max_theta_excursion < 2 * eps + 1e-9
+
+
+@pytest.mark.xfail(
+    reason="BUG: leaderless consensus diverges on every bipartite graph (D^-1 A has the "
+    "eigenvalue -1): two agents without a leader oscillate with growing amplitude, "
+    "about 3 % per tick at 50 Hz, kappa 1.5",
+    strict=True,
+)
+def test_leaderless_pair_across_pi_agrees_the_short_way() -> None:
+    eps = 0.1
+    xi0 = [np.array([0.1, 0.0, math.pi - eps, 1.0]), np.array([-0.1, 0.0, -math.pi + eps, 1.0])]
+    run = simulate(2, [(0, 1)], None, xi0, ZERO, ZERO, theta_ref=math.pi)
+    assert run.converged_at is not None
+    assert run.max_theta_excursion < 2 * eps + 1e-9
+
+
+def test_difference_wraps_only_theta() -> None:
+    a = np.array([1.0, 2.0, math.pi - 0.1, 3.0])
+    b = np.array([-1.0, 0.5, -math.pi + 0.1, 1.0])
+    assert difference(a, b) == pytest.approx([2.0, 1.5, -0.2, 2.0])
+    assert difference(b, a) == pytest.approx([-2.0, -1.5, 0.2, -2.0])
+
+
+@settings(max_examples=200, deadline=None)
+@given(xi_values(), xi_values())
+def test_difference_theta_is_in_range(a: np.ndarray, b: np.ndarray) -> None:
+    d = difference(a, b)
+    assert -math.pi < d[THETA] <= math.pi
+    assert d[[0, 1, 3]] == pytest.approx((a - b)[[0, 1, 3]])
+
+
+def test_propagate_and_extrapolate_wrap_theta() -> None:
+    xi = np.array([0.0, 0.0, math.pi - 0.05, 1.0])
+    out = propagate(xi, np.array([1.0, 0.0, 1.0, 0.0]), 0.1)
+    assert out == pytest.approx([0.1, 0.0, -math.pi + 0.05, 1.0])
+    n = Neighbour(xi, np.array([0.0, 0.0, 1.0, 0.0]), 0.1)
+    assert extrapolate(n)[THETA] == pytest.approx(-math.pi + 0.05)
+    assert xi[THETA] == pytest.approx(math.pi - 0.05)  # inputs are not modified
+
+
+# ---- one step, by the equations ----
+
+
+def test_uninformed_rate_is_eq_3_36() -> None:
+    xi_i = np.array([0.0, 0.0, 0.0, 1.0])
+    n1 = Neighbour(np.array([1.0, 0.0, 0.0, 1.0]), np.array([0.1, 0.0, 0.0, 0.0]), 0.0)
+    n2 = Neighbour(np.array([0.0, 2.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.2, 0.0]), 0.0)
+    rate, accel = consensus_rate(xi_i, [n1, n2], None, kappa=2.0)
+    # mean over j of [xi_dot_j - kappa (xi_i - xi_j)]
+    assert rate == pytest.approx([1.05, 2.0, 0.1, 0.0])
+    assert accel == pytest.approx(ZERO)
+
+
+def test_informed_rate_is_eq_3_35_with_the_leader_counted_once() -> None:
+    xi_i = np.array([0.0, 0.0, 0.0, 1.0])
+    nb = Neighbour(np.array([1.0, 0.0, 0.0, 1.0]), ZERO, 0.0)
+    leader = Neighbour(
+        np.array([0.0, 3.0, 0.0, 2.0]),
+        np.array([0.0, 0.3, 0.0, 0.0]),
+        0.0,
+        xi_accel=np.array([0.0, 0.6, 0.0, 0.0]),
+    )
+    rate, accel = consensus_rate(xi_i, [nb], leader, kappa=1.0)
+    # [ (0 - (xi_i - xi_j)) + (xi_dot_d - (xi_i - xi_d)) ] / (1 + 1)
+    assert rate == pytest.approx([0.5, 1.65, 0.0, 0.5])
+    assert accel == pytest.approx([0.0, 0.3, 0.0, 0.0])
+
+
+def test_neighbours_are_extrapolated_over_their_age() -> None:
+    xi_i = np.array([0.0, 0.0, 0.0, 1.0])
+    fresh = Neighbour(np.array([0.2, 0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0]), 0.0)
+    old = Neighbour(np.array([0.0, 0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0]), 0.2)
+    assert consensus_rate(xi_i, [fresh], None, 1.5)[0] == pytest.approx(
+        consensus_rate(xi_i, [old], None, 1.5)[0]
+    )
+
+
+def test_weights_scale_a_neighbours_influence() -> None:
+    xi_i = np.zeros(4)
+    a = Neighbour(np.array([1.0, 0, 0, 0]), ZERO, 0.0, weight=3.0)
+    b = Neighbour(np.array([-1.0, 0, 0, 0]), ZERO, 0.0, weight=1.0)
+    rate, _ = consensus_rate(xi_i, [a, b], None, 1.0)
+    assert rate[0] == pytest.approx((3.0 * 1.0 - 1.0) / 4.0)
+
+
+def test_an_agent_that_hears_nobody_holds_its_estimate() -> None:
+    xi = np.array([1.0, 2.0, 3.0, 1.5])
+    result = consensus_step(xi, ZERO, 0.02, [], None, KAPPA)
+    assert result.xi == pytest.approx(xi)
+    assert result.xi_rate == pytest.approx(ZERO)
+    assert result.xi_accel == pytest.approx(ZERO)
+
+
+def test_step_propagates_by_the_previous_rate_before_the_new_rate() -> None:
+    xi = np.array([0.0, 0.0, 0.0, 1.0])
+    previous = np.array([1.0, 0.0, 0.0, 0.0])
+    leader = Neighbour(np.array([0.5, 0.0, 0.0, 1.0]), ZERO, 0.0)
+    result = consensus_step(xi, previous, 0.5, [], leader, 1.0)
+    assert result.xi == pytest.approx([0.5, 0.0, 0.0, 1.0])  # xi + previous * elapsed
+    assert result.xi_rate == pytest.approx(ZERO)  # already on the leader: no correction
+
+
+def test_inputs_are_not_modified() -> None:
+    xi = np.array([0.0, 0.0, math.pi - 0.01, 1.0])
+    rate = np.array([0.0, 0.0, 1.0, 0.0])
+    nb = Neighbour(np.array([0.0, 0.0, -math.pi + 0.01, 1.0]), rate.copy(), 0.1)
+    consensus_step(xi, rate, 0.1, [nb], None, KAPPA)
+    assert xi[THETA] == math.pi - 0.01 and rate[THETA] == 1.0
