@@ -19,9 +19,12 @@ on a 4-ring at 50 Hz, measured). Differences of theta are wrapped to (-pi, pi], 
 either side of +-pi agree through the short way round. An agent that hears nobody (no
 neighbour, no leader) holds its estimate: xi_dot = 0.
 
-The accel (second derivative) travels the same way without the kappa term: it is only a
-feed-forward for the tracker, and averaging it keeps every agent's feed-forward consistent
-with the leader's once the estimates agree.
+The accel (second derivative) travels the same way without the kappa term. It is a
+feed-forward for the tracker, and it carries every message forward to "now" to second
+order: a neighbour's rate is its rate plus accel * age. Without that, each hop of the graph
+hands on a rate one message old, and while the leader accelerates (the start of a rotating
+formation) the averaged rates lag behind it; measured on f4, the estimates trailed the leader
+by 1-1.8 cm during its 2 s ramp.
 
 This module is pure: arrays in, arrays out, no clocks.
 """
@@ -64,7 +67,7 @@ def difference(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def extrapolate(n: Neighbour) -> FloatArray:
-    return propagate(n.xi, n.xi_rate, n.age_s)
+    return propagate(n.xi, n.xi_rate, n.age_s, n.xi_accel)
 
 
 def consensus_rate(
@@ -80,7 +83,7 @@ def consensus_rate(
     sources = list(neighbours) + ([leader] if leader is not None else [])
     for n in sources:
         w = n.weight
-        acc_rate += w * (np.asarray(n.xi_rate) - kappa * difference(xi_i, extrapolate(n)))
+        acc_rate += w * (rate_now(n) - kappa * difference(xi_i, extrapolate(n)))
         if n.xi_accel is not None:
             acc_accel += w * np.asarray(n.xi_accel)
         total_w += w
@@ -89,11 +92,23 @@ def consensus_rate(
     return acc_rate / total_w, acc_accel / total_w
 
 
-def propagate(xi: FloatArray, xi_rate: FloatArray, elapsed_s: float) -> FloatArray:
-    """The estimate carried forward by its rate over `elapsed_s`, orientation wrapped."""
+def propagate(
+    xi: FloatArray, xi_rate: FloatArray, elapsed_s: float, xi_accel: FloatArray | None = None
+) -> FloatArray:
+    """The estimate carried forward over `elapsed_s` (second order), orientation wrapped."""
     out = np.asarray(xi, dtype=np.float64) + np.asarray(xi_rate, dtype=np.float64) * elapsed_s
+    if xi_accel is not None:
+        out += 0.5 * np.asarray(xi_accel, dtype=np.float64) * elapsed_s**2
     out[THETA] = wrap_angle(float(out[THETA]))
     return out
+
+
+def rate_now(n: Neighbour) -> FloatArray:
+    """A neighbour's rate carried forward by its accel over its age."""
+    rate = np.asarray(n.xi_rate, dtype=np.float64)
+    if n.xi_accel is None:
+        return rate
+    return rate + np.asarray(n.xi_accel, dtype=np.float64) * n.age_s
 
 
 def consensus_step(
@@ -103,8 +118,9 @@ def consensus_step(
     neighbours: Sequence[Neighbour],
     leader: Neighbour | None,
     kappa: float,
+    previous_accel: FloatArray | None = None,
 ) -> ConsensusResult:
     """One tick: propagate the estimate to now, then its new rate (eq. 3.35 or 3.36)."""
-    xi = propagate(xi_i, previous_rate, elapsed_s)
+    xi = propagate(xi_i, previous_rate, elapsed_s, previous_accel)
     rate, accel = consensus_rate(xi, neighbours, leader, kappa)
     return ConsensusResult(xi, rate, accel)

@@ -191,7 +191,9 @@ class PoseFilter:
         if problems:
             raise ValueError("; ".join(problems))
         c = self.cfg
-        self._r = np.diag([c.measurement_std_m**2, c.measurement_std_m**2, c.measurement_std_rad**2])
+        self._r = np.diag(
+            [c.measurement_std_m**2, c.measurement_std_m**2, c.measurement_std_rad**2]
+        )
         self._x: FloatArray | None = None  # posterior at the anchor time
         self._p = self._r.copy()
         self._t = 0.0  # anchor time
@@ -252,12 +254,12 @@ class PoseFilter:
         d2 = float(nu @ s_inv @ nu)
 
         if not reachable or d2 > c.gate_chi2:
-            reason: Reason = "jump" if not reachable else "gate"
-            self._n["rejected_jump" if not reachable else "rejected_gate"] += 1
             if self._note_rejection(z):
                 self._n["resets"] += 1
                 self._reinitialise(z)
                 return UpdateResult(True, "reset", d2, dist)
+            reason: Reason = "jump" if not reachable else "gate"
+            self._n["rejected_jump" if not reachable else "rejected_gate"] += 1
             return UpdateResult(False, reason, d2, dist)
 
         k = prior_p @ s_inv

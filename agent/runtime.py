@@ -210,7 +210,7 @@ class AgentRuntime:
                 continue
             m = rec.message
             assert isinstance(m, AgentState)
-            out.append(Neighbour(np.array(m.xi), np.array(m.xi_rate), age, None))
+            out.append(Neighbour(np.array(m.xi), np.array(m.xi_rate), age, np.array(m.xi_accel)))
         return out
 
     def _leader_input(self, now: float) -> Neighbour | None:
@@ -253,7 +253,8 @@ class AgentRuntime:
         elapsed = now - self._xi_at
         self._xi_at = now
         result = consensus_step(
-            self.xi, self.xi_rate, elapsed, neighbours, leader, self.cfg.control.kappa
+            self.xi, self.xi_rate, elapsed, neighbours, leader, self.cfg.control.kappa,
+            self.xi_accel,
         )
         self.xi, self.xi_rate = result.xi, result.xi_rate
         self.xi_accel = result.xi_accel if leader is not None or neighbours else np.zeros(4)
@@ -302,6 +303,7 @@ class AgentRuntime:
                 stamp=time.time(),
                 xi=tuple(float(x) for x in self.xi),  # type: ignore[arg-type]
                 xi_rate=tuple(float(x) for x in self.xi_rate),  # type: ignore[arg-type]
+                xi_accel=tuple(float(x) for x in self.xi_accel),  # type: ignore[arg-type]
                 pose=pose,
                 target=(float(self.target[0]), float(self.target[1])),
                 mode=self.mode,

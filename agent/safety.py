@@ -2,47 +2,53 @@
 
 Theory of operation.
 - A unicycle cannot move sideways, so barriers are written on a point ahead of the axle,
-  q = p + l (cos th, sin th). That point is fully actuated: its velocity is
-  u = R(th) z with z = (v, l w), a rotation of the body command scaled on w. Every
-  constraint below is therefore a half-plane in z, and the distance |z - z_nominal| is the
-  distance between the point velocities asked and granted.
+  q = p + l (cos th, sin th). That point is fully actuated: its velocity is u = R(th) z
+  with z = (v, l w), so every constraint below is a half-plane in z, and |z - z_nominal| is
+  the distance between the point velocities asked for and granted.
 - For every other robot j within `sensing_range_m` (centre distance) the barrier is
   h_ij = |q_i - q_j|^2 - D^2 with D = min_distance_m + 2 l: the points keep D apart, so the
-  centres keep at least `min_distance_m` whatever the headings. The condition
-  dh/dt >= -gamma h keeps h >= 0 forward in time (and drives it back up from below).
-  Others are handled two ways:
-  cooperative (an agent of this swarm, running this same filter): each of the pair takes
-  half, 2 (q_i - q_j) . u_i >= -gamma h / 2, and the other's velocity is not used; since
-  both halves hold, the pair's condition holds, with no velocity estimates needed;
-  not cooperative (stopped, lost, or foreign): this robot takes it all and the other is
-  assumed to keep its last known point velocity (static when unknown):
-  2 (q_i - q_j) . u_i >= -gamma h + 2 (q_i - q_j) . u_j.
+  centres keep at least `min_distance_m` whatever the headings. The pair condition
+  dh/dt = 2 (q_i - q_j) . (u_i - u_j) >= -gamma h keeps h >= 0 forward in time and drives
+  it back up from below. Each robot enforces its share, as a half-plane on its own u_i:
+  cooperative others (agents of this swarm, running this same filter) share the pair's
+  condition equally. With both current point velocities known (this robot's from its last
+  command, the other's estimated from its poses, see `MotionTracker`) the split is taken
+  about them, 2 d . u_i >= d . (u_i_now + u_j_now) - gamma h / 2 (d = q_i - q_j), so robots
+  moving together (a roundabout) are not held back; without them it is the plain half,
+  2 d . u_i >= -gamma h / 2. Either way the two halves add up to the pair's condition; the
+  velocity-free form needs no estimate at all, the other holds up to the estimates' error.
+  Others that do not cooperate (stopped, lost or unknown robots) are this robot's whole
+  responsibility and are assumed to keep their last known point velocity, or to stand
+  still when it is unknown: 2 d . u_i >= -gamma h + 2 d . u_j.
 - The wheel limits |v +- w L/2| <= max wheel speed, |v| <= max_linear, |w| <= max_angular
-  are half-planes in z too, and always hard. The command sent is the solution of
-  min |z - z_nominal|^2 over all these half-planes, the nominal first saturated with its
-  curvature kept (as the tracker's limiter does): with no constraint active it is returned
-  unchanged.
+  are half-planes in z too, and always hard. The command is the solution of
+  min |z - z_nominal|^2 over all the half-planes, the nominal first saturated with its
+  curvature kept (as the tracker's limiter does), so with no constraint binding the
+  nominal comes back unchanged.
 - When the barriers and the wheel limits cannot all hold (robots already too close, or a
   non-cooperative robot closing faster than this one can escape), the barriers are relaxed
-  by the smallest common slack that makes the problem feasible (a small LP), the wheel
+  by the least common slack that makes the problem feasible (a 3-variable LP), the wheel
   limits stay hard, and the result says `relaxed`.
 - Deadlock escape. A symmetric encounter (two robots head-on, a ring of robots converging
-  on a point) can freeze on a point where the barrier exactly cancels the nominal. When the
-  filtered point speed falls below `deadlock_ratio` of the nominal while a barrier is active,
-  the nominal is bent to its right, z_nom + escape_gain |z_nom| R(-90 deg) z_nom, and the
-  problem solved again: every robot yields to the right, so a head-on pair passes side by
-  side and a converging ring turns into a roundabout whose members leave it toward their
-  goals. The rule is stateless, the same for every robot, and changes only the nominal,
-  never the constraints.
+  on one point) can freeze where the barriers cancel the nominal exactly. When the filtered
+  point speed falls below `deadlock_ratio` of the nominal's while a barrier binds, the
+  nominal is turned right by `escape_angle_rad` and the problem solved again. Every robot
+  yields to its right, so a head-on pair passes side by side and a converging ring turns
+  into a roundabout that its members leave toward their goals. The rule is stateless, the
+  same for every robot, and changes only the nominal, never the constraints.
 """
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from swarm.geometry import BURGER, DiffDriveLimits, FloatArray, rot2, saturate_wheels
 
@@ -58,8 +64,8 @@ class SafetyParams:
     min_distance_m: float = 0.22  # between centres: 2 x Burger radius (0.105) + 1 cm
     gamma: float = 2.0  # 1/s: how fast a pair may use up its margin
     sensing_range_m: float = 1.0
-    deadlock_ratio: float = 0.2
-    escape_gain: float = 0.6
+    deadlock_ratio: float = 0.5
+    escape_angle_rad: float = math.radians(80.0)
     min_nominal_mps: float = 0.01  # a nominal point speed below this is a stop, not a deadlock
 
     @property
@@ -70,9 +76,11 @@ class SafetyParams:
 def check_params(p: SafetyParams) -> list[str]:
     """Problems with the parameters (empty when usable)."""
     problems = []
-    for name in ("look_ahead_m", "min_distance_m", "gamma", "sensing_range_m", "escape_gain"):
+    for name in ("look_ahead_m", "min_distance_m", "gamma", "sensing_range_m"):
         if not getattr(p, name) > 0:
             problems.append(f"{name} must be > 0")
+    if not 0 < p.escape_angle_rad < math.pi:
+        problems.append("escape_angle_rad must be in (0, pi)")
     if not 0 < p.deadlock_ratio < 1:
         problems.append("deadlock_ratio must be in (0, 1)")
     r, d = p.sensing_range_m, p.barrier_distance_m
@@ -101,8 +109,47 @@ class Other:
     x: float
     y: float
     yaw: float
-    velocity: tuple[float, float] | None = None  # world frame, m/s; used if not cooperative
+    # World-frame velocity of its look-ahead point (m/s), when known: a non-cooperative
+    # robot is assumed to keep it; for a cooperative one it is used with `current`.
+    velocity: tuple[float, float] | None = None
     cooperative: bool = True
+
+
+class MotionTracker:
+    """Point velocities of the others, by differencing their poses across a short window.
+
+    The window (default 0.1 s) trades noise for lag: with 2 mm pose noise a single 8 ms
+    frame difference would be +- 0.35 m/s, over 0.1 s it is about 0.03 m/s.
+    """
+
+    def __init__(self, look_ahead_m: float, window_s: float = 0.1, max_age_s: float = 0.3):
+        self.look_ahead_m = look_ahead_m
+        self.window_s = window_s
+        self.max_age_s = max_age_s
+        self._tracks: dict[str, deque[tuple[float, float, float]]] = {}
+
+    def observe(self, name: str, x: float, y: float, yaw: float, t: float) -> None:
+        track = self._tracks.setdefault(name, deque())
+        if track and t <= track[-1][0]:
+            return  # out of order or repeated
+        ahead = self.look_ahead_m
+        track.append((t, x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)))
+        while len(track) > 2 and track[1][0] <= t - self.window_s:
+            track.popleft()
+
+    def velocity(self, name: str, now: float) -> tuple[float, float] | None:
+        """World-frame point velocity, or None when unknown (too few or too old samples)."""
+        track = self._tracks.get(name)
+        if not track or len(track) < 2 or now - track[-1][0] > self.max_age_s:
+            return None
+        t0, x0, y0 = track[0]
+        t1, x1, y1 = track[-1]
+        if t1 - t0 < 0.5 * self.window_s:
+            return None
+        return (x1 - x0) / (t1 - t0), (y1 - y0) / (t1 - t0)
+
+    def forget(self, name: str) -> None:
+        self._tracks.pop(name, None)
 
 
 @dataclass(frozen=True)
@@ -134,7 +181,7 @@ def project(z0: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray | None:
         return z0
     violated = slack < 0
     feet = z0 - slack[violated, None] * a[violated]
-    i, j = np.triu_indices(len(b), 1)
+    i, j = _pairs(len(b))
     det = a[i, 0] * a[j, 1] - a[i, 1] * a[j, 0]
     ok = np.abs(det) > _PARALLEL
     i, j, det = i[ok], j[ok], det[ok]
@@ -162,7 +209,7 @@ def least_slack(
         [np.column_stack([a_hard, np.zeros(m_h)]), np.column_stack([a_soft, np.ones(m_s)])]
     )
     rhs = np.concatenate([b_hard, b_soft])
-    idx = np.array(list(_triples(len(rhs))), dtype=np.intp)
+    idx = _triples(len(rhs))
     mats = rows[idx]
     dets = np.linalg.det(mats)
     ok = np.abs(dets) > _PARALLEL
@@ -175,8 +222,15 @@ def least_slack(
     return float(sols[best, 2]), np.asarray(sols[best, :2], dtype=np.float64)
 
 
-def _triples(n: int) -> list[tuple[int, int, int]]:
-    return [(i, j, k) for i in range(n) for j in range(i + 1, n) for k in range(j + 1, n)]
+@functools.cache
+def _pairs(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    i, j = np.triu_indices(n, 1)
+    return i, j
+
+
+@functools.cache
+def _triples(n: int) -> npt.NDArray[np.intp]:
+    return np.array(list(itertools.combinations(range(n), 3)), dtype=np.intp).reshape(-1, 3)
 
 
 # ---- the filter ----
@@ -205,37 +259,66 @@ def wheel_halfplanes(limits: DiffDriveLimits, look_ahead_m: float) -> tuple[Floa
 
 
 def barrier_halfplanes(
-    pose: FloatArray, others: Sequence[Other], p: SafetyParams
+    pose: FloatArray,
+    others: Sequence[Other],
+    p: SafetyParams,
+    current: tuple[float, float] | None = None,
 ) -> tuple[FloatArray, FloatArray, list[str], float]:
     """Barrier half-planes in z for the others in range; their names; the least distance."""
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-    l = p.look_ahead_m
-    q_i = np.array([x + l * math.cos(th), y + l * math.sin(th)])
-    r_t = rot2(th).T
-    d2 = p.barrier_distance_m**2
-    rows, rhs, names = [], [], []
-    nearest = math.inf
-    for o in others:
-        centre = math.hypot(o.x - x, o.y - y)
-        if centre > p.sensing_range_m:
-            continue
-        nearest = min(nearest, centre)
-        delta = q_i - np.array([o.x + l * math.cos(o.yaw), o.y + l * math.sin(o.yaw)])
-        h = float(delta @ delta) - d2
-        normal = 2.0 * (r_t @ delta)
-        size = float(np.hypot(*normal))
-        if size < 1e-9:  # coincident points give no direction to push in
-            continue
-        if o.cooperative:
-            bound = -0.5 * p.gamma * h
-        else:
-            vel = np.zeros(2) if o.velocity is None else np.asarray(o.velocity, dtype=np.float64)
-            bound = -p.gamma * h + 2.0 * float(delta @ vel)
-        rows.append(normal / size)
-        rhs.append(bound / size)
-        names.append(o.name)
-    a = np.array(rows, dtype=np.float64).reshape(-1, 2)
-    return a, np.array(rhs, dtype=np.float64), names, nearest
+    ahead = p.look_ahead_m
+    empty = np.zeros((0, 2)), np.zeros(0)
+    if not others:
+        return *empty, [], math.inf
+    o = np.array(
+        [
+            (
+                q.x,
+                q.y,
+                q.yaw,
+                *(q.velocity or (0.0, 0.0)),
+                q.velocity is not None,
+                q.cooperative,
+            )
+            for q in others
+        ],
+        dtype=np.float64,
+    )
+    centre = np.hypot(o[:, 0] - x, o[:, 1] - y)
+    near = centre <= p.sensing_range_m
+    if not bool(near.any()):
+        return *empty, [], math.inf
+    o, centre = o[near], centre[near]
+    names = [q.name for q, n in zip(others, near, strict=True) if n]
+    c, s = math.cos(th), math.sin(th)
+    delta = np.column_stack(
+        [
+            x + ahead * c - o[:, 0] - ahead * np.cos(o[:, 2]),
+            y + ahead * s - o[:, 1] - ahead * np.sin(o[:, 2]),
+        ]
+    )
+    h = np.sum(delta * delta, axis=1) - p.barrier_distance_m**2
+    vel = o[:, 3:5]
+    has_vel, coop = o[:, 5] > 0.5, o[:, 6] > 0.5
+    # Cooperative: half the pair's condition, shared about both current velocities when
+    # known (so robots moving together are not held back); otherwise all of it, the other
+    # keeping its velocity.
+    bound = np.where(coop, -0.5 * p.gamma * h, -p.gamma * h + 2.0 * np.sum(delta * vel, axis=1))
+    if current is not None:
+        u_i = np.array(
+            [c * current[0] - s * ahead * current[1], s * current[0] + c * ahead * current[1]]
+        )
+        shared = np.sum(delta * (vel + u_i), axis=1)
+        bound = np.where(coop & has_vel, bound + shared, bound)
+    # Rows in z: 2 delta . R(th) z = 2 (R(th)^T delta) . z
+    normal = 2.0 * np.column_stack(
+        [c * delta[:, 0] + s * delta[:, 1], -s * delta[:, 0] + c * delta[:, 1]]
+    )
+    size = np.hypot(normal[:, 0], normal[:, 1])
+    ok = size > 1e-9  # coincident points give no direction to push in
+    names = [n for n, k in zip(names, ok, strict=True) if k]
+    a = normal[ok] / size[ok, None]
+    return a, bound[ok] / size[ok], names, float(centre.min())
 
 
 def safe_command(
@@ -243,15 +326,21 @@ def safe_command(
     nominal: tuple[float, float],
     others: Sequence[Other],
     params: SafetyParams | None = None,
+    current: tuple[float, float] | None = None,
 ) -> SafetyResult:
-    """The admissible (v, w) closest to the nominal, for a robot at pose (x, y, theta)."""
+    """The admissible (v, w) closest to the nominal, for a robot at pose (x, y, theta).
+
+    `current` is the (v, w) this robot is executing now (its last command); with the
+    cooperative others' velocities it lets the pair's condition be shared about the present
+    motion instead of about standing still.
+    """
     p = params or SafetyParams()
     pose_a = np.asarray(pose, dtype=np.float64)
-    l = p.look_ahead_m
+    ahead = p.look_ahead_m
     v_n, w_n = saturate_wheels(float(nominal[0]), float(nominal[1]), p.limits)
-    z_nom = np.array([v_n, l * w_n])
-    a_w, b_w = wheel_halfplanes(p.limits, l)
-    a_b, b_b, names, nearest = barrier_halfplanes(pose_a, others, p)
+    z_nom = np.array([v_n, ahead * w_n])
+    a_w, b_w = wheel_halfplanes(p.limits, ahead)
+    a_b, b_b, names, nearest = barrier_halfplanes(pose_a, others, p, current)
     if not names:
         return SafetyResult(v_n, w_n, (), nearest, False, False, False)
 
@@ -275,13 +364,12 @@ def safe_command(
         and bool(binding.any())
         and float(np.hypot(*z)) < p.deadlock_ratio * speed_nom
     ):
-        right = np.array([z_nom[1], -z_nom[0]])  # nominal turned by -90 deg
-        bent = project(z_nom + p.escape_gain * right, a, b)
+        bent = project(rot2(-p.escape_angle_rad) @ z_nom, a, b)
         if bent is not None:
             z, escaping = bent, True
             binding = np.abs(a_b @ z - b[len(b_w) :]) < ACTIVE_TOL
 
-    v, w = _clip_to_wheels(float(z[0]), float(z[1]) / l, p.limits)
+    v, w = _clip_to_wheels(float(z[0]), float(z[1]) / ahead, p.limits)
     modified = abs(v - v_n) > 1e-12 or abs(w - w_n) > 1e-12
     active = tuple(n for n, on in zip(names, binding, strict=True) if on)
     return SafetyResult(v, w, active, nearest, modified, escaping, relaxed)

@@ -14,7 +14,8 @@ Theory of operation.
   keeps up without error. It may drive backwards when u points behind it (a hysteresis
   band keeps it from dithering between the two), which halves the turning needed from
   random starts. Near a static target a hold band (enter/exit hysteresis) stops it instead
-  of letting pose noise spin the wheels.
+  of letting pose noise spin the wheels; when such a target starts to accelerate, the robot
+  turns on the spot to face the way it will go before it moves.
 - `limit` applies the per-wheel saturation that keeps curvature, then acceleration limits.
 """
 
@@ -29,6 +30,7 @@ from swarm.geometry import DiffDriveLimits, FloatArray, saturate_wheels, wrap_an
 
 FORWARD_FLIP_COS = -0.2  # flip drive direction only when u is > ~100 deg off the current one
 MOVING_SPEED_MPS = 0.005  # a target slower than this is treated as static for the hold band
+STARTING_ACCEL_MPS2 = 0.002  # a static target accelerating this much is about to move
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,16 @@ def track(
     static = target_speed < MOVING_SPEED_MPS
 
     holding = state.holding
+    accel = float(np.hypot(*a_d))
+    if static and accel > STARTING_ACCEL_MPS2 and dist < g.hold_exit_m:
+        # The target is about to move: turn on the spot to face (or back onto) the way it
+        # will go, so the robot does not start a moving formation by first turning round.
+        ahead = math.atan2(float(a_d[1]), float(a_d[0]))
+        err_fwd = wrap_angle(ahead - theta)
+        err_back = wrap_angle(ahead + math.pi - theta)
+        direction = 1 if abs(err_fwd) <= abs(err_back) else -1
+        turn = err_fwd if direction == 1 else err_back
+        return 0.0, g.k_heading * turn, TrackerState(direction, False)
     if static and (dist < g.hold_enter_m or (holding and dist < g.hold_exit_m)):
         return 0.0, 0.0, TrackerState(state.direction, True)
     holding = False

@@ -1,12 +1,13 @@
 """Bridge latency, NatNet UDP in -> Zenoh out (target: p99 <= 2 ms).
 
-Run: `python bench/bench_mocap_latency.py [--seconds 15] [--bodies 10] [--rate 120]`.
-Starts a Zenoh router and `swarm mocap` as processes on 127.0.0.1; this process streams
-NatNet 3.0 frames with the sim's emitter and subscribes to the poses. The latency of a pose
-is from just before its frame's `sendto` to its arrival in this process's handler, so it
-includes the bridge (socket, decode, mapping, pydantic, msgpack, Zenoh put), the router hop,
-and this subscriber's own Zenoh-thread-to-asyncio hand-off: an upper bound on the bridge's
-share. Writes bench/results/mocap_latency.md.
+Run: `python bench/bench_mocap_latency.py [--seconds 15] [--bodies 4,10] [--rate 120]`.
+For each body count it starts a Zenoh router and `swarm mocap` as processes on 127.0.0.1;
+this process streams NatNet 3.0 frames with the sim's emitter and subscribes to the poses.
+A pose's latency runs from just before its frame's `sendto` to its arrival in this process's
+handler, so it includes the bridge (socket, decode, mapping, validation, msgpack, Zenoh put),
+the router hop and this subscriber's own Zenoh-thread-to-asyncio hand-off: an upper bound on
+the bridge's share. The bridge's own share (datagram arrival to the frame's last put) comes
+from its status. Writes bench/results/mocap_latency.md.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import msgpack
@@ -32,6 +34,16 @@ from swarm.protocol import Keys, Status, decode
 
 TARGET_P99_MS = 2.0
 RESULT = Path(__file__).resolve().parent / "results" / "mocap_latency.md"
+
+
+@dataclass
+class Phase:
+    bodies: int
+    first: list[float]
+    last: list[float]
+    frames: int
+    complete: int
+    status: dict[str, object]
 
 
 def free_port(kind: int) -> int:
@@ -57,9 +69,7 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[max(0, min(len(ordered) - 1, round(q / 100 * len(ordered)) - 1))]
 
 
-async def measure(
-    router: int, data_port: int, seconds: float, bodies: int, rate: float
-) -> tuple[list[float], list[float], int, int, dict[str, object]]:
+async def measure(router: int, data_port: int, seconds: float, bodies: int, rate: float) -> Phase:
     keys = Keys()
     bus = await open_bus(BusProfile.local(router))
     sent: dict[int, float] = {}
@@ -99,11 +109,9 @@ async def measure(
                 table.clear()
             period = 1.0 / rate
             start = time.perf_counter()
-            total = int(seconds * rate)
-            for k in range(total):
+            for k in range(int(seconds * rate)):
                 n += 1
-                target = start + k * period
-                delay = target - time.perf_counter()
+                delay = start + k * period - time.perf_counter()
                 if delay > 0:
                     await asyncio.sleep(delay)
                 sent[n] = time.perf_counter()
@@ -112,103 +120,95 @@ async def measure(
     finally:
         await bus.close()
     complete = sum(1 for f in sent if counts.get(f, 0) == bodies)
-    return list(first.values()), list(last.values()), len(sent), complete, status
+    return Phase(bodies, list(first.values()), list(last.values()), len(sent), complete, status)
+
+
+def run_phase(bodies: int, seconds: float, rate: float) -> Phase:
+    router = free_port(socket.SOCK_STREAM)
+    data_port = free_port(socket.SOCK_DGRAM)
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Path(tmp) / "swarm.toml"
+        cfg.write_text(tomli_w.dumps(default_config(bodies)))
+        quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+        swarm = [sys.executable, "-m", "swarm"]
+        procs = [
+            subprocess.Popen([*swarm, "router", "--listen", f"tcp/127.0.0.1:{router}"], **quiet)
+        ]
+        try:
+            wait_tcp(router, 20)
+            bridge = [
+                *swarm, "mocap", "--config", str(cfg), "--data-port", str(data_port),
+                "--natnet-version", "3.0", "--no-connect", "--status-period", "0.5",
+                "--bus", f"local:{router}",
+            ]  # fmt: skip
+            procs.append(subprocess.Popen(bridge, **quiet))
+            return asyncio.run(measure(router, data_port, seconds, bodies, rate))
+        finally:
+            for p in reversed(procs):
+                p.terminate()
+                p.wait(10)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=15.0)
-    ap.add_argument("--bodies", type=int, default=10)
+    ap.add_argument("--bodies", default="4,10", help="Comma-separated rigid-body counts.")
     ap.add_argument("--rate", type=float, default=120.0)
     args = ap.parse_args()
     load = os.getloadavg()
-    router = free_port(socket.SOCK_STREAM)
-    data_port = free_port(socket.SOCK_DGRAM)
-    with tempfile.TemporaryDirectory() as tmp:
-        cfg = Path(tmp) / "swarm.toml"
-        cfg.write_text(tomli_w.dumps(default_config(args.bodies)))
-        procs = [
-            subprocess.Popen(
-                [sys.executable, "-m", "swarm", "router", "--listen", f"tcp/127.0.0.1:{router}"],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-            )
-        ]
-        try:
-            wait_tcp(router, 20)
-            procs.append(
-                subprocess.Popen(
-                    [
-                        sys.executable,
-                        "-m",
-                        "swarm",
-                        "mocap",
-                        "--config",
-                        str(cfg),
-                        "--data-port",
-                        str(data_port),
-                        "--natnet-version",
-                        "3.0",
-                        "--no-connect",
-                        "--status-period",
-                        "0.5",
-                        "--bus",
-                        f"local:{router}",
-                    ],
-                    stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL,
-                )
-            )
-            first, last, frames, complete, status = asyncio.run(
-                measure(router, data_port, args.seconds, args.bodies, args.rate)
-            )
-        finally:
-            for p in reversed(procs):
-                p.terminate()
-                p.wait(10)
-    if not last:
-        print("no pose measured")
-        return 1
+    phases = [run_phase(int(b), args.seconds, args.rate) for b in args.bodies.split(",")]
     ms = 1000.0
-    rows = [
-        ("first pose of a frame", first),
-        (f"last pose of a frame ({args.bodies}th)", last),
-    ]
-    for label, values in rows:
+    rows = []
+    ok = True
+    for ph in phases:
+        if not ph.last:
+            print(f"{ph.bodies} bodies: no pose measured")
+            return 1
+        for label, values in (("first", ph.first), ("last", ph.last)):
+            p50, p99, top = (percentile(values, 50), percentile(values, 99), max(values))
+            rows.append(
+                f"| {ph.bodies} | {label} | {p50 * ms:.3f} | {p99 * ms:.3f} | {top * ms:.3f} "
+                f"| {len(values)} |"
+            )
+            print(
+                f"{ph.bodies} bodies, {label} pose of a frame: p50 {p50 * ms:.3f} ms, "
+                f"p99 {p99 * ms:.3f} ms, max {top * ms:.3f} ms"
+            )
+        ok = ok and percentile(ph.last, 99) * ms <= TARGET_P99_MS
+        own = (ph.status.get("processing_p50_ms"), ph.status.get("processing_p99_ms"))
         print(
-            f"{label}: p50 {percentile(values, 50) * ms:.3f} ms, "
-            f"p99 {percentile(values, 99) * ms:.3f} ms, max {max(values) * ms:.3f} ms"
+            f"{ph.bodies} bodies: frames sent {ph.frames}, complete {ph.complete}; bridge's "
+            f"own processing p50 {own[0]} ms, p99 {own[1]} ms"
         )
-    print(f"frames sent {frames}, complete (all {args.bodies} poses) {complete}")
-    own = (status.get("processing_p50_ms"), status.get("processing_p99_ms"))
-    print(f"bridge's own processing (arrival to last put): p50 {own[0]} ms, p99 {own[1]} ms")
-    p99 = percentile(last, 99) * ms
-    ok = p99 <= TARGET_P99_MS
     lines = [
         "# Mocap bridge latency: NatNet UDP in -> Zenoh out",
         "",
-        f"`python bench/bench_mocap_latency.py --seconds {args.seconds:g} --bodies {args.bodies} "
-        f"--rate {args.rate:g}`: router and `swarm mocap` as processes on 127.0.0.1, NatNet 3.0 "
-        f"frames of {args.bodies} rigid bodies at {args.rate:g} Hz from the sim's emitter; "
-        "latency from just before `sendto` to the pose's arrival in a Zenoh subscriber in the "
-        "sending process (so it includes the router hop and the subscriber's own hand-off). "
+        f"`python bench/bench_mocap_latency.py --seconds {args.seconds:g} --bodies "
+        f"{args.bodies} --rate {args.rate:g}`: for each body count, a router and `swarm mocap` "
+        f"as processes on 127.0.0.1, NatNet 3.0 frames at {args.rate:g} Hz from the sim's "
+        "emitter. Latency from just before `sendto` to the pose's arrival in a Zenoh subscriber "
+        "in the sending process (so it includes the router hop and the subscriber's own "
+        "hand-off); `first` and `last` are the first and the last pose of each frame. "
         f"Python {platform.python_version()} on {platform.machine()}, {os.cpu_count()} cores, "
         f"load average {load[0]:.2f} before and {os.getloadavg()[0]:.2f} after the run.",
         "",
-        "| pose | p50 (ms) | p99 (ms) | max (ms) | samples |",
-        "| --- | ---: | ---: | ---: | ---: |",
+        "| bodies | pose | p50 (ms) | p99 (ms) | max (ms) | samples |",
+        "| ---: | --- | ---: | ---: | ---: | ---: |",
+        *rows,
+        "",
+        "| bodies | frames sent | all poses arrived | bridge's own share p50 (ms) | p99 (ms) |",
+        "| ---: | ---: | ---: | ---: | ---: |",
         *[
-            f"| {label} | {percentile(v, 50) * ms:.3f} | {percentile(v, 99) * ms:.3f} | "
-            f"{max(v) * ms:.3f} | {len(v)} |"
-            for label, v in rows
+            f"| {ph.bodies} | {ph.frames} | {ph.complete} | "
+            f"{ph.status.get('processing_p50_ms')} | {ph.status.get('processing_p99_ms')} |"
+            for ph in phases
         ],
         "",
-        f"Frames sent: {frames}; frames whose {args.bodies} poses all arrived: {complete}.",
+        "The bridge's own share is from its status: datagram arrival to the frame's last Zenoh "
+        "put.",
         "",
-        "The bridge's own share, from its status (datagram arrival to the frame's last Zenoh "
-        f"put): p50 {own[0]} ms, p99 {own[1]} ms.",
-        "",
-        f"Target: p99 <= {TARGET_P99_MS} ms (last pose of a frame): {'met' if ok else 'NOT met'}.",
+        f"Target: p99 <= {TARGET_P99_MS} ms for the last pose of a frame: "
+        f"{'met' if ok else 'NOT met'} on this run.",
         "",
     ]
     RESULT.parent.mkdir(parents=True, exist_ok=True)

@@ -11,7 +11,7 @@ datagram to the session, whose events go to the caller's `on_event`.
   tick clock come from), then, in unicast, NAT_KEEPALIVE every `keepalive_s` so the server
   keeps streaming; on request, NAT_REQUEST_MODELDEF. Whatever the server answers there,
   frames included (some servers send unicast frames to the command socket), goes to the
-  session like data-socket traffic.
+  session like data-socket traffic; only there is a server info taken as the server's.
 
 An exception in `on_event` is logged and counted (`handler_errors`), never raised into the
 event loop, so one bad frame cannot stop the stream.
@@ -102,11 +102,12 @@ def open_command_socket(settings: ClientSettings, factory: SocketFactory = socke
 
 
 class _Endpoint(asyncio.DatagramProtocol):
-    def __init__(self, client: NatNetClient) -> None:
+    def __init__(self, client: NatNetClient, control: bool) -> None:
         self.client = client
+        self.control = control
 
     def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
-        self.client._datagram(data)
+        self.client._datagram(data, self.control)
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable while the server is down, for instance: keep going.
@@ -139,11 +140,13 @@ class NatNetClient:
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
         data_sock = open_data_socket(self.settings)
-        self._data, _ = await loop.create_datagram_endpoint(lambda: _Endpoint(self), sock=data_sock)
+        self._data, _ = await loop.create_datagram_endpoint(
+            lambda: _Endpoint(self, control=False), sock=data_sock
+        )
         if self.settings.connect:
             command_sock = open_command_socket(self.settings)
             self._command, _ = await loop.create_datagram_endpoint(
-                lambda: _Endpoint(self), sock=command_sock
+                lambda: _Endpoint(self, control=True), sock=command_sock
             )
             self._timer = asyncio.create_task(self._keepalive_loop(), name="natnet-keepalive")
 
@@ -179,8 +182,8 @@ class NatNetClient:
                     self.request_model_definitions()
             await asyncio.sleep(self.settings.keepalive_s)
 
-    def _datagram(self, data: bytes) -> None:
-        event = self.session.receive(data, self.clock())
+    def _datagram(self, data: bytes, control: bool) -> None:
+        event = self.session.receive(data, self.clock(), control)
         if isinstance(event, ServerInfoReceived):
             self._on_server_info(event)
         if self.on_event is not None:

@@ -848,7 +848,7 @@ def _decode_connect(r: _Reader, version: NatNetVersion) -> Message:
         # The "Ping" form: requested version at bytes 265..268 of the payload.
         r.pos = start + 265
         natnet = _v4(r.unpack(_BYTES4, "connect requested version"))
-    r.pos = r.end  # the Ping form pads; the sender block has nothing after it
+    r.pos = r.end  # padding (Ping form) or options a newer client appends: not needed here
     return ConnectMessage(name, app, natnet)
 
 
@@ -880,7 +880,7 @@ def _decode_server_info(r: _Reader, version: NatNetVersion) -> Message:
     )
 
 
-def _text(r: _Reader, what: str) -> str:
+def _text(r: _Reader) -> str:
     """A text payload: up to its first NUL, or all of it if the sender left the NUL out."""
     p = r.pos
     raw = r.buf[p : r.end]
@@ -889,17 +889,17 @@ def _text(r: _Reader, what: str) -> str:
 
 
 def _decode_request(r: _Reader, version: NatNetVersion) -> Message:
-    return Request(_text(r, "request"))
+    return Request(_text(r))
 
 
 def _decode_response(r: _Reader, version: NatNetVersion) -> Message:
     if r.remaining() == 4:
         return Response(code=r.int32("response code"))
-    return Response(text=_text(r, "response"))
+    return Response(text=_text(r))
 
 
 def _decode_message_string(r: _Reader, version: NatNetVersion) -> Message:
-    return MessageString(_text(r, "message string"))
+    return MessageString(_text(r))
 
 
 _Decoder: TypeAlias = Callable[[_Reader, NatNetVersion], Message]

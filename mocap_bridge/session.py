@@ -8,9 +8,11 @@ event (`FrameReceived`, `ServerInfoReceived`, ...); it asks the session for the 
 requests it sends (`connect_request()`, `keepalive()`, ...). The session owns:
 
 * the bitstream version: the one given by the operator (`--natnet-version`), else the one the
-  server reports in its `ServerInfo`. Until a version is known, frames and model definitions
-  (whose layout depends on it) are counted in `stats.awaiting_version` and dropped;
-  version-independent messages still decode;
+  server reports in its `ServerInfo`. Only a server info that arrives on the command channel
+  (`control=True`: the reply to our NAT_CONNECT) and names a supported version (2.x to 4.x)
+  is taken, so a stray datagram on the data port cannot change the rules. Until a version
+  is known, frames and model definitions (whose layout depends on it) are counted in
+  `stats.awaiting_version` and dropped; version-independent messages still decode;
 * the tick-clock frequency from the 3.0+ server info, which turns a frame's high-resolution
   stamps into Motive's own latency (camera mid-exposure to transmit);
 * frame-number gap detection: duplicates and late (reordered) frames are dropped, gaps and
@@ -47,6 +49,7 @@ _ANY_VERSION = NatNetVersion(3, 0)
 _VERSIONED = (MessageId.FRAMEOFDATA, MessageId.MODELDEF)
 CLIENT_NAME = "swarm-mocap"
 CLIENT_VERSION = (0, 1, 0, 0)
+SUPPORTED = (NatNetVersion(2, 0), NatNetVersion(5, 0))  # [from, to)
 MAX_SANE_LATENCY_S = 1.0  # larger stamps differences are clock garbage, not latency
 
 
@@ -137,7 +140,8 @@ class NatNetSession:
 
     # --- what the client receives
 
-    def receive(self, data: bytes, received_at: float) -> Event:
+    def receive(self, data: bytes, received_at: float, control: bool = True) -> Event:
+        """One datagram; `control` says it came on the command channel (from the server)."""
         stats = self.stats
         stats.datagrams += 1
         message_id = peek_message_id(data)
@@ -154,6 +158,12 @@ class NatNetSession:
         if isinstance(message, FrameOfData):
             return self._frame(message, received_at)
         if isinstance(message, ServerInfo):
+            if not control:
+                return OtherMessage(message)
+            if not SUPPORTED[0] <= message.version < SUPPORTED[1]:
+                stats.decode_errors += 1
+                stats.last_error = f"server info names NatNet {message.version}: not supported"
+                return DecodeFailed(stats.last_error)
             before = self.version
             self.server_info = message
             if message.connection is not None and message.connection.clock_frequency > 0:

@@ -200,6 +200,7 @@ class NatNetEmitter:
         if self._data is None:
             self._data = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self._data.bind(("127.0.0.1", 0))
+            self._data.setblocking(False)  # never stall the world's tick on a full buffer
         try:
             self._data.sendto(packet, self.data_addr)
         except OSError as exc:  # nobody listening yet, buffer full: a lost frame, as on a LAN

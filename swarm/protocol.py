@@ -72,6 +72,7 @@ class AgentState(Message):
     stamp: Finite
     xi: Vec4
     xi_rate: Vec4
+    xi_accel: Vec4 = (0.0, 0.0, 0.0, 0.0)
     pose: Vec3
     target: Vec2
     mode: Annotated[str, Field(max_length=32)]

@@ -197,6 +197,9 @@ class DdsDriver:
     async def start(self) -> None:
         if self._thread is not None:
             raise DriverError(f"{self.name}: dds driver already started")
+        self._stop.clear()
+        self._ready = concurrent.futures.Future()
+        self._done = concurrent.futures.Future()
         self._thread = threading.Thread(target=self._serve, name=f"dds-{self.name}", daemon=True)
         self._thread.start()
         try:

@@ -272,6 +272,7 @@ def create(robot: str, options: Mapping[str, Any], bus: Bus | None) -> ZenohRos2
     """The `swarm.drivers` entry point; needs the swarm bus, over which it publishes."""
     if bus is None:
         raise DriverError(
-            f"{robot}: the zenoh-ros2 driver publishes through the swarm bus and got none"
+            f"{robot}: the zenoh-ros2 driver publishes through the swarm bus and got none "
+            "(swarm drive: give --bus, e.g. --bus client:tcp/ROBOT_IP:7447)"
         )
     return ZenohRos2Driver(robot, parse_options(options), bus)

@@ -283,7 +283,9 @@ def test_robot_receives_commands_at_a_steady_rate_then_zero(
     run(body)
 
 
-def test_no_namespace_uses_rt_cmd_vel(start_robot: Callable[[str, bool], Robot]) -> None:
+def test_no_namespace_uses_rt_cmd_vel_and_restarts(
+    start_robot: Callable[[str, bool], Robot],
+) -> None:
     robot = start_robot("", False)
 
     async def body() -> None:
@@ -291,6 +293,11 @@ def test_no_namespace_uses_rt_cmd_vel(start_robot: Callable[[str, bool], Robot])
         await driver.start()  # returns only once the robot's subscriber has matched
         driver.send(-0.05, 1.0)
         await until(lambda: any(is_command(s, -0.05, 1.0) for s in robot.drain()), "command")
+        await driver.stop()
+        await until(lambda: is_command(robot.drain()[-1], 0.0, 0.0), "zero")
+        await driver.start()  # a stopped driver starts again
+        driver.send(0.07, 0.0)
+        await until(lambda: is_command(robot.drain()[-1], 0.07, 0.0), "command after restart")
         await driver.stop()
 
     run(body)

@@ -161,3 +161,56 @@ def test_not_a_capture(tmp_path: Path) -> None:
         list(udp_payloads(path))
     result = runner.invoke(mocap_app, ["decode", "--pcap", str(path)])
     assert result.exit_code == 2 and "not a pcap" in result.output
+
+
+def test_bridge_check_resolves_the_settings(tmp_path: Path) -> None:
+    import tomli_w
+
+    from swarm.config import default_config
+
+    cfg = tmp_path / "swarm.toml"
+    cfg.write_text(tomli_w.dumps(default_config(3)))
+    result = runner.invoke(
+        mocap_app,
+        [
+            "--config",
+            str(cfg),
+            "--multicast",
+            "239.255.42.99",
+            "--interface",
+            "10.0.0.5",
+            "--natnet-version",
+            "4.1",
+            "--up-axis",
+            "Z",
+            "--check",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output)
+    assert out["bodies"] == {"1": "tb3_1", "2": "tb3_2", "3": "tb3_3"}
+    assert out["natnet_version"] == "4.1" and out["up_axis"] == "z"
+    assert out["data"] == "239.255.42.99:1511"
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ([], "--config is required"),
+        (["--up-axis", "x"], "up axis"),
+        (["--multicast", "10.0.0.1"], "not a multicast group"),
+        (["--natnet-version", "x"], "expected MAJOR.MINOR"),
+        (["--bus", "nope"], "bus profile"),
+    ],
+)
+def test_bridge_option_errors(tmp_path: Path, args: list[str], message: str) -> None:
+    import tomli_w
+
+    from swarm.config import default_config
+
+    cfg = tmp_path / "swarm.toml"
+    cfg.write_text(tomli_w.dumps(default_config(2)))
+    full = args if not args else ["--config", str(cfg), *args]
+    result = runner.invoke(mocap_app, [*full, "--check"])
+    assert result.exit_code == 2
+    assert message in result.output

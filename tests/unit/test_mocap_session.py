@@ -110,3 +110,15 @@ def test_requests_the_session_sends() -> None:
     )
     assert s.keepalive() == b"\x0a\x00\x00\x00"
     assert s.model_definitions_request() == b"\x04\x00\x00\x00"
+
+
+def test_a_server_info_on_the_data_port_does_not_change_the_rules() -> None:
+    s = NatNetSession()
+    stray = encode_packet(INFO_41, V41)
+    assert isinstance(s.receive(stray, 0.0, control=False), OtherMessage)
+    assert s.version is None and s.server_info is None
+    odd = ServerInfo("x", (1, 0, 0, 0), (9, 1, 0, 0))
+    assert isinstance(s.receive(encode_packet(odd, V41), 0.0), DecodeFailed)
+    assert s.version is None and "NatNet 9.1: not supported" in s.stats.last_error
+    assert isinstance(s.receive(stray, 0.0, control=True), ServerInfoReceived)
+    assert s.version == V41

@@ -51,6 +51,7 @@ agent_states = st.builds(
     stamp=finite,
     xi=vec4,
     xi_rate=vec4,
+    xi_accel=vec4,
     pose=vec3,
     target=vec2,
     mode=text(32),

@@ -1,0 +1,310 @@
+"""The agent process on an in-memory bus with a fake driver: modes, bad input, commands."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
+from typing import Any
+
+import msgpack
+
+from agent.runtime import AgentRuntime
+from swarm.bus import MemoryBus, MemoryHub
+from swarm.config import SwarmConfig, default_config, parse_config
+from swarm.protocol import (
+    AgentState,
+    Command,
+    Formation,
+    Keys,
+    LeaderState,
+    Pose,
+    Status,
+    decode,
+    encode,
+)
+from tb3_driver.base import Telemetry, Watchdog
+from tb3_driver.sim import SimDriver
+
+# tb3_1 is informed; on the 4-ring its neighbours are tb3_2 and tb3_4, tb3_3 is not one.
+CONFIG: SwarmConfig = parse_config(default_config(4))
+KEYS = Keys(CONFIG.name)
+OFFSETS = {"tb3_1": (0.5, 0.0), "tb3_2": (0.0, 0.5), "tb3_3": (-0.5, 0.0), "tb3_4": (0.0, -0.5)}
+
+
+class FakeDriver:
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.sends: list[tuple[float, float]] = []
+        self.started = False
+        self.stopped = False
+
+    async def start(self) -> None:
+        self.started = True
+
+    def send(self, v: float, w: float) -> None:
+        self.sends.append((v, w))
+
+    async def stop(self) -> None:
+        self.stopped = True
+        self.sends.append((0.0, 0.0))
+
+    def telemetry(self) -> Telemetry:
+        return Telemetry()
+
+
+async def wait_until(cond: Callable[[], bool], timeout: float = 3.0) -> None:
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while not cond():
+        if loop.time() > deadline:
+            raise AssertionError("condition not met before the deadline")
+        await asyncio.sleep(0.005)
+
+
+@asynccontextmanager
+async def running(
+    robot: str = "tb3_1", driver: Any = None
+) -> AsyncIterator[tuple[AgentRuntime, Any, MemoryBus]]:
+    """An agent running on its own bus; a second bus on the same hub plays everyone else."""
+    hub = MemoryHub()
+    bus, world = MemoryBus(hub), MemoryBus(hub)
+    driver = driver if driver is not None else FakeDriver(robot)
+    rt = AgentRuntime(bus, CONFIG, robot, driver)
+    stop = asyncio.Event()
+    task = asyncio.create_task(rt.run(stop))
+    try:
+        await wait_until(lambda: rt.ticker.stats.ticks > 0)
+        yield rt, driver, world
+    finally:
+        stop.set()
+        await asyncio.wait_for(task, timeout=3.0)
+        await world.close()
+        await bus.close()
+
+
+def pose_msg(robot: str, frame: int, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> bytes:
+    return encode(Pose(robot=robot, x=x, y=y, yaw=yaw, stamp=1.0, frame=frame))
+
+
+def state_msg(robot: str, seq: int = 1) -> bytes:
+    return encode(
+        AgentState(
+            robot=robot,
+            seq=seq,
+            stamp=1.0,
+            xi=(0.0, 0.0, 0.0, 1.0),
+            xi_rate=(0.0, 0.0, 0.0, 0.0),
+            pose=(0.0, 0.0, 0.0),
+            target=(0.0, 0.0),
+            mode="consensus",
+            informed=False,
+        )
+    )
+
+
+def leader_msg(seq: int, xi: tuple[float, float, float, float]) -> bytes:
+    return encode(
+        LeaderState(seq=seq, stamp=1.0, formation="circle", xi=xi, xi_rate=(0.0, 0.0, 0.0, 0.0))
+    )
+
+
+def formation_msg() -> bytes:
+    return encode(Formation(formation="circle", version=1, offsets=OFFSETS))
+
+
+async def publish_poses(world: MemoryBus, robot: str, x: float, y: float, yaw: float) -> None:
+    frame = 0
+    while True:
+        frame += 1
+        world.put(KEYS.pose(robot), pose_msg(robot, frame, x, y, yaw))
+        await asyncio.sleep(0.02)
+
+
+def test_without_a_pose_it_sends_zero_and_says_no_pose() -> None:
+    async def main() -> None:
+        statuses: list[Status] = []
+        async with running() as (rt, driver, world):
+            world.subscribe(KEYS.status("tb3_1"), lambda k, p: statuses.append(decode(p, Status)))
+            await wait_until(lambda: len(driver.sends) >= 5 and len(statuses) >= 1)
+            assert driver.started
+            assert rt.mode == "no-pose"
+            assert set(driver.sends) == {(0.0, 0.0)}
+            assert statuses[-1].fields["mode"] == "no-pose"
+            assert statuses[-1].role == "agent"
+        assert driver.stopped and driver.sends[-1] == (0.0, 0.0)
+        assert rt.mode == "stopped"
+
+    asyncio.run(main())
+
+
+def test_with_a_pose_but_no_formation_it_waits() -> None:
+    async def main() -> None:
+        async with running() as (rt, driver, world):
+            poses = asyncio.create_task(publish_poses(world, "tb3_1", 0.0, 0.0, 0.0))
+            await wait_until(lambda: rt.mode == "no-formation")
+            assert set(driver.sends) == {(0.0, 0.0)}
+            poses.cancel()
+
+    asyncio.run(main())
+
+
+def test_malformed_payloads_are_counted_and_the_loop_keeps_ticking() -> None:
+    async def main() -> None:
+        async with running() as (rt, driver, world):
+            bad_pose = msgpack.packb({"schema": 1, "type": "pose", "robot": "tb3_1", "x": math.nan})
+            world.put(KEYS.pose("tb3_1"), bad_pose)
+            world.put(KEYS.pose("tb3_1"), b"\xc1\xc1 not msgpack")
+            world.put(KEYS.state("tb3_2"), encode(Formation(formation="x", version=1, offsets={})))
+            world.put(KEYS.leader_state, b"")
+            world.put(KEYS.leader_formation, b"\x00" * 70_000)
+            await wait_until(lambda: rt.counters.rejected == 5)
+            assert rt.counters.by_key == {
+                KEYS.pose("tb3_1"): 2,
+                KEYS.state("tb3_2"): 1,
+                KEYS.leader_state: 1,
+                KEYS.leader_formation: 1,
+            }
+            ticks = rt.ticker.stats.ticks
+            await wait_until(lambda: rt.ticker.stats.ticks >= ticks + 5)
+            assert rt.pose is None and rt.leader is None and rt.states == {}
+            assert rt.status_fields(0.0)["rejected"] == 5
+
+    asyncio.run(main())
+
+
+def test_spoofed_states_and_poses_are_counted() -> None:
+    async def main() -> None:
+        async with running() as (rt, driver, world):
+            # A neighbour's key carrying another robot's name.
+            world.put(KEYS.state("tb3_2"), state_msg("tb3_4"))
+            # Someone else's pose on this robot's pose key.
+            world.put(KEYS.pose("tb3_1"), pose_msg("tb3_2", 1))
+            await wait_until(lambda: rt.counters.spoofed == 2)
+            # A non-neighbour is not even subscribed to; handed in directly, it is refused.
+            world.put(KEYS.state("tb3_3"), state_msg("tb3_3"))
+            rt.on_state(KEYS.state("tb3_3"), state_msg("tb3_3"))
+            assert rt.counters.spoofed == 3
+            # A genuine neighbour's state is kept.
+            world.put(KEYS.state("tb3_2"), state_msg("tb3_2"))
+            await wait_until(lambda: "tb3_2" in rt.states)
+            assert set(rt.states) == {"tb3_2"} and rt.pose is None
+            assert rt.counters.spoofed == 3 and rt.counters.rejected == 0
+
+    asyncio.run(main())
+
+
+def test_replayed_messages_are_counted_as_stale() -> None:
+    async def main() -> None:
+        async with running() as (rt, driver, world):
+            world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 5))
+            world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 5))
+            world.put(KEYS.state("tb3_2"), state_msg("tb3_2", seq=3))
+            world.put(KEYS.state("tb3_2"), state_msg("tb3_2", seq=2))
+            world.put(KEYS.leader_state, leader_msg(4, (0.0, 0.0, 0.0, 1.0)))
+            world.put(KEYS.leader_state, leader_msg(4, (9.0, 0.0, 0.0, 1.0)))
+            await wait_until(lambda: rt.counters.stale == 3)
+            assert rt.leader is not None
+            assert isinstance(rt.leader.message, LeaderState)
+            assert rt.leader.message.xi[0] == 0.0
+
+    asyncio.run(main())
+
+
+def test_with_pose_formation_and_leader_it_drives_toward_the_target() -> None:
+    async def main() -> None:
+        states: list[AgentState] = []
+        async with running() as (rt, driver, world):
+            world.subscribe(KEYS.state("tb3_1"), lambda k, p: states.append(decode(p, AgentState)))
+            world.put(KEYS.leader_formation, formation_msg())
+            # The robot sits at the origin facing +x; its target (offset (0.5, 0)) about the
+            # leader's centre (1, 0) is at (1.5, 0): straight ahead.
+            poses = asyncio.create_task(publish_poses(world, "tb3_1", 0.0, 0.0, 0.0))
+            world.put(KEYS.leader_state, leader_msg(1, (1.0, 0.0, 0.0, 1.0)))
+            await wait_until(lambda: rt.mode == "informed" and len(driver.sends) > 0)
+            await wait_until(lambda: driver.sends[-1][0] > 0.05)
+            v, w = driver.sends[-1]
+            assert abs(w) < 1e-6
+            assert 0.0 < rt.target[0] <= 1.5 + 1e-9
+            assert abs(rt.target[1]) < 1e-9
+            # The estimate converges on the leader's: the target reaches (1.5, 0).
+            await wait_until(lambda: abs(rt.target[0] - 1.5) < 0.01, timeout=10.0)
+            assert rt.xi is not None and abs(rt.xi[0] - 1.0) < 0.01
+            assert states and states[-1].informed and states[-1].mode == "informed"
+            assert states[-1].pose == (0.0, 0.0, 0.0)
+            # Every command stays inside the Burger's wheel limits.
+            for v, w in driver.sends:
+                left, right = rt.limits.wheel_speeds(v, w)
+                assert max(abs(left), abs(right)) <= rt.limits.max_wheel_speed_mps + 1e-12
+            poses.cancel()
+        assert driver.sends[-1] == (0.0, 0.0)
+
+    asyncio.run(main())
+
+
+def test_a_neighbour_counts_only_while_its_liveliness_token_is_up() -> None:
+    async def main() -> None:
+        async with running(robot="tb3_2") as (rt, driver, world):
+            world.put(KEYS.leader_formation, formation_msg())
+            poses = asyncio.create_task(publish_poses(world, "tb3_2", 0.0, 0.5, 0.0))
+
+            async def neighbour_states() -> None:
+                seq = 0
+                while True:
+                    seq += 1
+                    world.put(KEYS.state("tb3_1"), state_msg("tb3_1", seq))
+                    await asyncio.sleep(0.02)
+
+            states = asyncio.create_task(neighbour_states())
+            await wait_until(lambda: rt.mode == "alone")  # heard, but not known to be alive
+            token = world.declare_token(KEYS.alive("tb3_1"))
+            await wait_until(lambda: rt.mode == "consensus")
+            assert rt.status_fields(rt._now())["neighbours_alive"] == 1
+            token.close()
+            await wait_until(lambda: rt.mode == "alone")
+            assert "tb3_1" not in rt.alive
+            states.cancel()
+            poses.cancel()
+
+    asyncio.run(main())
+
+
+def test_an_uninformed_agent_ignores_the_leader() -> None:
+    async def main() -> None:
+        async with running(robot="tb3_3") as (rt, driver, world):
+            world.put(KEYS.leader_state, leader_msg(1, (1.0, 0.0, 0.0, 1.0)))
+            world.put(KEYS.leader_formation, formation_msg())
+            poses = asyncio.create_task(publish_poses(world, "tb3_3", 0.0, 0.0, 0.0))
+            await wait_until(lambda: rt.mode == "alone")
+            assert not rt.informed
+            # Alone, it holds the bumpless start: its target is where it stands.
+            assert abs(rt.target[0]) < 1e-9 and abs(rt.target[1]) < 1e-9
+            poses.cancel()
+
+    asyncio.run(main())
+
+
+def test_sim_driver_behind_a_watchdog_publishes_commands() -> None:
+    async def main() -> None:
+        hub = MemoryHub()
+        bus, world = MemoryBus(hub), MemoryBus(hub)
+        commands: list[Command] = []
+        world.subscribe(KEYS.cmd("tb3_1"), lambda k, p: commands.append(decode(p, Command)))
+        driver = Watchdog(SimDriver("tb3_1", bus, CONFIG.name), timeout_s=0.3)
+        rt = AgentRuntime(bus, CONFIG, "tb3_1", driver)
+        stop = asyncio.Event()
+        task = asyncio.create_task(rt.run(stop))
+        await wait_until(lambda: len(commands) >= 3)
+        assert all(c.robot == "tb3_1" and (c.v, c.w) == (0.0, 0.0) for c in commands)
+        assert [c.seq for c in commands] == sorted(c.seq for c in commands)
+        stop.set()
+        await asyncio.wait_for(task, timeout=3.0)
+        await wait_until(lambda: rt.mode == "stopped")
+        n = len(commands)
+        await wait_until(lambda: len(commands) >= n)
+        assert (commands[-1].v, commands[-1].w) == (0.0, 0.0)
+        await world.close()
+        await bus.close()
+
+    asyncio.run(main())
