@@ -55,7 +55,7 @@ def agent(
         if fault_injection:
             b = FaultyBus(b, Keys(cfg.name).fault(robot))
         try:
-            options = {"swarm": cfg.name, **me.driver_options}
+            options = {"_swarm": cfg.name, **me.driver_options}
             drv = Watchdog(factory(robot, options, b), cfg.timeouts.watchdog_s)
             await AgentRuntime(b, cfg, robot, drv).run(stop)
         finally:

@@ -253,7 +253,12 @@ class AgentRuntime:
         elapsed = now - self._xi_at
         self._xi_at = now
         result = consensus_step(
-            self.xi, self.xi_rate, elapsed, neighbours, leader, self.cfg.control.kappa,
+            self.xi,
+            self.xi_rate,
+            elapsed,
+            neighbours,
+            leader,
+            self.cfg.control.kappa,
             self.xi_accel,
         )
         self.xi, self.xi_rate = result.xi, result.xi_rate

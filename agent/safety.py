@@ -211,7 +211,7 @@ def least_slack(
     rhs = np.concatenate([b_hard, b_soft])
     idx = _triples(len(rhs))
     mats = rows[idx]
-    dets = np.linalg.det(mats)
+    dets = np.einsum("ij,ij->i", mats[:, 0], np.cross(mats[:, 1], mats[:, 2]))
     ok = np.abs(dets) > _PARALLEL
     sols = np.linalg.solve(mats[ok], rhs[idx[ok]][..., None])[..., 0]
     feasible = np.all(sols @ rows.T - rhs >= -1e-7, axis=1)

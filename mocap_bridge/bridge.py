@@ -35,6 +35,10 @@ from swarm.protocol import Keys, Pose, Status, encode
 log = logging.getLogger(__name__)
 
 
+class BridgeError(RuntimeError):
+    """The bridge cannot start: the message says what to check."""
+
+
 @dataclass(frozen=True)
 class BridgeSettings:
     source: str = "mocap"  # the status and liveliness name
@@ -163,7 +167,10 @@ async def run_bridge(
     settings = settings or BridgeSettings()
     stop = stop or asyncio.Event()
     keys = Keys(cfg.name)
-    bus = await open_bus(profile)
+    try:
+        bus = await open_bus(profile)
+    except Exception as exc:  # zenoh raises its own error types, which only swarm.bus knows
+        raise BridgeError(f"cannot join the bus: {exc}") from None
     try:
         bridge = MocapBridge.from_config(bus, cfg, settings)
         if not bridge.bodies:

@@ -67,7 +67,7 @@ def mocap(
     if ctx.invoked_subcommand is not None:
         return
     from mocap_bridge.axes import UpAxis
-    from mocap_bridge.bridge import BridgeSettings, bodies_from_config, run_bridge
+    from mocap_bridge.bridge import BridgeError, BridgeSettings, bodies_from_config, run_bridge
     from mocap_bridge.client import ClientSettings, membership_request
     from swarm.config import ConfigError, load_config
 
@@ -119,6 +119,9 @@ def mocap(
         run_until_signal(main)
     except OSError as exc:
         typer.echo(f"mocap: cannot open the NatNet sockets: {exc}", err=True)
+        raise typer.Exit(1) from None
+    except BridgeError as exc:
+        typer.echo(f"mocap: {exc}", err=True)
         raise typer.Exit(1) from None
 
 

@@ -71,11 +71,13 @@ def membership_request(group: str, interface: str) -> bytes:
 def open_data_socket(settings: ClientSettings, factory: SocketFactory = socket.socket) -> Any:
     sock = factory(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
     try:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         with contextlib.suppress(OSError):  # the kernel may cap it; a smaller buffer still works
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, settings.receive_buffer_bytes)
         if settings.multicast_group is not None:
             mreq = membership_request(settings.multicast_group, settings.interface)
+            # Several listeners may share a multicast port; a unicast port must stay ours
+            # alone, or a second bridge would silently take the frames.
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             # On Linux binding the group address filters out other groups on the same port;
             # Windows only binds unicast addresses.
             host = settings.multicast_group if sys.platform != "win32" else ""

@@ -22,6 +22,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -60,6 +61,7 @@ from swarm.protocol import (
 STARTUP_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 8.0
 CONTROL_NICE = -10
+SERIAL_EMULATED = "serial-emulated"  # serial driver -> pty -> emulated OpenCR -> world
 
 
 class SimError(RuntimeError):
@@ -154,7 +156,9 @@ def swarm_cmd(*args: str) -> list[str]:
 
 
 class Child:
-    def __init__(self, name: str, argv: list[str], log_dir: Path, nice: int = 0) -> None:
+    def __init__(
+        self, name: str, argv: list[str], log_dir: Path, nice: int = 0, pipe: bool = False
+    ) -> None:
         self.name = name
         self.log_path = log_dir / f"{name}.log"
         self._log = self.log_path.open("w")
@@ -169,8 +173,32 @@ class Child:
                     os.nice(nice)
 
         self.proc = subprocess.Popen(
-            argv, stdout=self._log, stderr=subprocess.STDOUT, preexec_fn=setup, env=env
+            argv,
+            stdout=subprocess.PIPE if pipe else self._log,
+            stderr=self._log if pipe else subprocess.STDOUT,
+            preexec_fn=setup,
+            env=env,
         )
+
+    async def first_line(self, timeout: float) -> str:
+        """The child's first line of output (it announces something), the rest to its log."""
+        assert self.proc.stdout is not None
+        try:
+            raw = await asyncio.wait_for(asyncio.to_thread(self.proc.stdout.readline), timeout)
+        except TimeoutError:
+            raise SimError(f"{self.name} printed nothing in {timeout:.0f} s") from None
+        line = raw.decode().strip()
+        if not line:
+            raise SimError(f"{self.name} exited before announcing itself:\n{self.tail()}")
+        out, log = self.proc.stdout, self._log
+
+        def pump() -> None:
+            for chunk in iter(out.readline, b""):
+                with contextlib.suppress(ValueError):
+                    log.write(chunk.decode(errors="replace"))
+
+        threading.Thread(target=pump, daemon=True).start()
+        return line
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -195,9 +223,7 @@ class Child:
         return self.proc.returncode
 
 
-def describe_formation(
-    config_path: Path, formation: str, leader_args: list[str]
-) -> dict[str, Any]:
+def describe_formation(config_path: Path, formation: str, leader_args: list[str]) -> dict[str, Any]:
     argv = ["leader", "--config", str(config_path), "--formation", formation, *leader_args]
     res = subprocess.run(
         swarm_cmd(*argv, "--describe"),
@@ -298,7 +324,8 @@ def _effective_config(opts: SimOptions) -> dict[str, Any]:
         data.setdefault("control", {})["rate_hz"] = opts.rate_hz
     if opts.driver is not None:
         for r in data.get("robots", []):
-            r["driver"] = opts.driver
+            # Emulated OpenCRs are started later; until their ports exist, validate as sim.
+            r["driver"] = "sim" if opts.driver == SERIAL_EMULATED else opts.driver
     return data
 
 
@@ -371,6 +398,9 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
         bus.subscribe(keys.leader_formation, recorder.on_formation)
         bus.subscribe(keys.cmd("*"), recorder.on_cmd)
         bus.subscribe(keys.status("*"), recorder.on_status)
+        if opts.driver == SERIAL_EMULATED:
+            await _start_emulated_opencrs(children, logs, bus_spec, cfg.name, data)
+            _write_config(cfg_path, data)
         common = ["--config", str(cfg_path), "--bus", bus_spec]
         world_argv = swarm_cmd(
             "world",
@@ -487,6 +517,29 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
     if opts.figures:
         write_figures(out, trace, plan["formation"])
     return metrics
+
+
+async def _start_emulated_opencrs(
+    children: list[Child], logs: Path, bus_spec: str, swarm: str, data: dict[str, Any]
+) -> None:
+    """One emulated OpenCR per robot on its own pseudo-terminal; robots drive through it."""
+    for robot in data["robots"]:
+        name = robot["name"]
+        argv = [
+            sys.executable,
+            "-m",
+            "tb3_driver.emulator",
+            "--robot",
+            name,
+            "--bus",
+            bus_spec,
+            "--swarm",
+            swarm,
+        ]
+        emulator = Child(f"opencr-{name}", argv, logs, nice=CONTROL_NICE, pipe=True)
+        children.append(emulator)
+        robot["driver"] = "serial"
+        robot["driver_options"] = {"port": await emulator.first_line(20.0)}
 
 
 def _fault_report(

@@ -56,6 +56,14 @@ class Driver(Protocol):
 
 DriverFactory = Callable[[str, Mapping[str, Any], Bus | None], Driver]
 
+CONTEXT_PREFIX = "_"
+"""Option keys the agent adds for context (`_swarm`: the swarm name), not from the user."""
+
+
+def user_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """The options a user wrote, without the agent's context keys (for strict validation)."""
+    return {k: v for k, v in options.items() if not k.startswith(CONTEXT_PREFIX)}
+
 
 def load_driver(kind: str) -> DriverFactory:
     """The factory registered for a back-end name in the `swarm.drivers` entry-point group."""

@@ -35,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from swarm.bus import Bus
 from swarm.geometry import yaw_from_quaternion
-from tb3_driver.base import DriverError, Telemetry
+from tb3_driver.base import DriverError, Telemetry, user_options
 from tb3_driver.rmw_zenoh import RosNameError, check_domain, dds_topic
 
 log = logging.getLogger(__name__)
@@ -84,7 +84,7 @@ class DdsOptions(BaseModel):
 
 def parse_options(options: Mapping[str, Any]) -> DdsOptions:
     """Options from a swarm file or the CLI; None values (unset CLI flags) are dropped."""
-    given = {key: value for key, value in options.items() if value is not None}
+    given = {k: v for k, v in user_options(options).items() if v is not None}
     try:
         return DdsOptions(**given)
     except (ValidationError, RosNameError) as exc:

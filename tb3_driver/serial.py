@@ -56,7 +56,7 @@ from typing import Any
 from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
 
 from swarm.bus import Bus
-from tb3_driver.base import DriverError, Telemetry
+from tb3_driver.base import DriverError, Telemetry, user_options
 from tb3_driver.opencr import (
     BAUDRATE,
     CMD_ADDR,
@@ -93,6 +93,7 @@ class SerialSettings:
 
     @classmethod
     def from_options(cls, options: Mapping[str, Any]) -> SerialSettings:
+        options = user_options(options)
         known = {
             "port": str,
             "heartbeat_hz": float,
@@ -129,6 +130,9 @@ class SerialSettings:
         if not settings.port:
             raise DriverError("serial driver: port must not be empty")
         return settings
+
+
+RECONNECT_PERIOD_S = 1.0
 
 
 class LinkError(Exception):
@@ -360,17 +364,49 @@ class SerialDriver:
             self._sample(link)
             ready = True
             report(None)
-            self._serve(link, heartbeat)
+            while True:
+                try:
+                    self._serve(link, heartbeat)
+                    self._write_zero(link)
+                    return
+                except LinkError as exc:
+                    # The robot is stopped (zero written, or the heartbeat stops and the
+                    # firmware zeroes it); a USB glitch must not end the run, so reconnect.
+                    self._give_up(link, exc, None)
+                    reconnected = self._reconnect(link)
+                    if reconnected is None:
+                        return
+                    heartbeat = reconnected
         except (DriverError, LinkError) as exc:
             self._give_up(link, exc, report if not ready else None)
         except Exception as exc:  # a bug here must still leave the robot stopped
             log.exception("serial driver worker crashed")
             self._give_up(link, exc, report if not ready else None)
-        else:
-            self._write_zero(link)
         finally:
             link.close()
             self._telemetry = replace(self._telemetry, connected=False, stamp=time.time())
+
+    def _reconnect(self, link: _Link) -> int | None:
+        """Retry the connection every second, robot stopped, until it answers or we stop."""
+        while not self._stopping.wait(RECONNECT_PERIOD_S):
+            try:
+                if not link.is_open:
+                    link.open()
+                self._identify(link)
+                heartbeat = self._await_host(link)
+            except (DriverError, LinkError) as exc:
+                log.warning("%s: reconnecting to %s: %s", self.robot, self.settings.port, exc)
+                link.close()
+                continue
+            # After a reconnection the firmware keeps the wheels still until a new command.
+            self._command = (0.0, 0.0)
+            self._error = None
+            extra = {k: v for k, v in self._telemetry.extra.items() if k != "error"}
+            extra["reconnects"] = int(extra.get("reconnects", 0)) + 1
+            self._telemetry = replace(self._telemetry, connected=True, extra=extra)
+            log.warning("%s: OpenCR on %s is back", self.robot, self.settings.port)
+            return heartbeat
+        return None
 
     def _give_up(
         self,
@@ -383,8 +419,8 @@ class SerialDriver:
             error = exc
         else:
             error = DriverError(
-                f"OpenCR on {self.settings.port}: {exc}; gave up, commanded zero and stopped "
-                "the heartbeat (the firmware stops the wheels within about 0.5 s)"
+                f"OpenCR on {self.settings.port}: {exc}; commanded zero and stopped the "
+                "heartbeat (the firmware stops the wheels within about 0.5 s); reconnecting"
             )
         self._error = error
         extra = dict(self._telemetry.extra)

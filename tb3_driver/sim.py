@@ -42,4 +42,4 @@ class SimDriver:
 def create(robot: str, options: Mapping[str, Any], bus: Bus | None) -> SimDriver:
     if bus is None:
         raise DriverError("the sim driver needs the swarm bus to reach the simulated world")
-    return SimDriver(robot, bus, str(options.get("swarm", "default")))
+    return SimDriver(robot, bus, str(options.get("_swarm", "default")))

@@ -35,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from swarm.bus import Bus, Subscription
 from swarm.geometry import yaw_from_quaternion
 from tb3_driver import cdr, rmw_zenoh
-from tb3_driver.base import DriverError, Telemetry
+from tb3_driver.base import DriverError, Telemetry, user_options
 
 log = logging.getLogger(__name__)
 
@@ -109,7 +109,7 @@ class ZenohRos2Options(BaseModel):
 
 def parse_options(options: Mapping[str, Any]) -> ZenohRos2Options:
     """Options from a swarm file or the CLI; None values (unset CLI flags) are dropped."""
-    given = {key: value for key, value in options.items() if value is not None}
+    given = {k: v for k, v in user_options(options).items() if v is not None}
     try:
         return ZenohRos2Options(**given)
     except (ValidationError, rmw_zenoh.RosNameError) as exc:

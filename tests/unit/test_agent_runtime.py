@@ -152,7 +152,7 @@ def test_with_a_pose_but_no_formation_it_waits() -> None:
 
 def test_malformed_payloads_are_counted_and_the_loop_keeps_ticking() -> None:
     async def main() -> None:
-        async with running() as (rt, driver, world):
+        async with running() as (rt, _driver, world):
             bad_pose = msgpack.packb({"schema": 1, "type": "pose", "robot": "tb3_1", "x": math.nan})
             world.put(KEYS.pose("tb3_1"), bad_pose)
             world.put(KEYS.pose("tb3_1"), b"\xc1\xc1 not msgpack")
@@ -176,7 +176,7 @@ def test_malformed_payloads_are_counted_and_the_loop_keeps_ticking() -> None:
 
 def test_spoofed_states_and_poses_are_counted() -> None:
     async def main() -> None:
-        async with running() as (rt, driver, world):
+        async with running() as (rt, _driver, world):
             # A neighbour's key carrying another robot's name.
             world.put(KEYS.state("tb3_2"), state_msg("tb3_4"))
             # Someone else's pose on this robot's pose key.
@@ -197,7 +197,7 @@ def test_spoofed_states_and_poses_are_counted() -> None:
 
 def test_replayed_messages_are_counted_as_stale() -> None:
     async def main() -> None:
-        async with running() as (rt, driver, world):
+        async with running() as (rt, _driver, world):
             world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 5))
             world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 5))
             world.put(KEYS.state("tb3_2"), state_msg("tb3_2", seq=3))
@@ -245,7 +245,7 @@ def test_with_pose_formation_and_leader_it_drives_toward_the_target() -> None:
 
 def test_a_neighbour_counts_only_while_its_liveliness_token_is_up() -> None:
     async def main() -> None:
-        async with running(robot="tb3_2") as (rt, driver, world):
+        async with running(robot="tb3_2") as (rt, _driver, world):
             world.put(KEYS.leader_formation, formation_msg())
             poses = asyncio.create_task(publish_poses(world, "tb3_2", 0.0, 0.5, 0.0))
 
@@ -272,7 +272,7 @@ def test_a_neighbour_counts_only_while_its_liveliness_token_is_up() -> None:
 
 def test_an_uninformed_agent_ignores_the_leader() -> None:
     async def main() -> None:
-        async with running(robot="tb3_3") as (rt, driver, world):
+        async with running(robot="tb3_3") as (rt, _driver, world):
             world.put(KEYS.leader_state, leader_msg(1, (1.0, 0.0, 0.0, 1.0)))
             world.put(KEYS.leader_formation, formation_msg())
             poses = asyncio.create_task(publish_poses(world, "tb3_3", 0.0, 0.0, 0.0))

@@ -67,7 +67,11 @@ def test_random_graph_generator_is_used_and_seeded() -> None:
     data = base(6)
     data["graph"] = {"random": {"p": 1.0, "seed": 3}, "informed": ["tb3_1"]}
     assert len(parse_config(data).edge_indices()) == 15
-    seed = next(s for s in range(100) if graph.is_connected(graph.adjacency(6, graph.erdos_renyi(6, 0.5, s))))
+    seed = next(
+        s
+        for s in range(100)
+        if graph.is_connected(graph.adjacency(6, graph.erdos_renyi(6, 0.5, s)))
+    )
     data["graph"] = {"random": {"p": 0.5, "seed": seed}, "informed": ["tb3_1"]}
     cfg = parse_config(data)
     assert cfg.edge_indices() == graph.erdos_renyi(6, 0.5, seed)
@@ -207,7 +211,7 @@ def test_every_problem_gets_its_own_line() -> None:
 def test_config_is_immutable() -> None:
     cfg = parse_config(base(2))
     with pytest.raises(ValueError):
-        cfg.name = "other"  # type: ignore[misc]
+        cfg.name = "other"
 
 
 # ---- files ----

@@ -166,7 +166,9 @@ def scenarios(
     return n, edges, informed, xi0, draw(xi_values(centre, ARC)), draw(leader_rates())
 
 
-def _path_example(static: bool) -> tuple[int, list[tuple[int, int]], int, list[np.ndarray], np.ndarray, np.ndarray]:
+def _path_example(
+    static: bool,
+) -> tuple[int, list[tuple[int, int]], int, list[np.ndarray], np.ndarray, np.ndarray]:
     n = 8
     rng = np.random.default_rng(0)
     xi0 = [np.array([*rng.uniform(-1, 1, 3), 1.0]) for _ in range(n)]

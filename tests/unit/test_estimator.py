@@ -107,7 +107,8 @@ def test_estimate_beats_the_raw_noise() -> None:
     assert all(e.status == "tracking" for e in run.estimates[1:])
     assert f.stats.rejected_gate + f.stats.rejected_jump == 0
     headings = [
-        abs(wrap_angle(e.theta - th)) for e, (_, _, th) in zip(run.estimates, run.truth, strict=True)
+        abs(wrap_angle(e.theta - th))
+        for e, (_, _, th) in zip(run.estimates, run.truth, strict=True)
     ]
     assert float(np.mean(headings[50:])) < NOISE_RAD
 
@@ -231,7 +232,8 @@ def test_angle_wrap_across_pi() -> None:
     run = simulate(f, lambda t: (0.0, 1.0), 12.0, start=(0.0, 0.0, 2.5))
     assert f.stats.rejected_gate + f.stats.rejected_jump == 0
     wrapped = [
-        abs(wrap_angle(e.theta - th)) for e, (_, _, th) in zip(run.estimates, run.truth, strict=True)
+        abs(wrap_angle(e.theta - th))
+        for e, (_, _, th) in zip(run.estimates, run.truth, strict=True)
     ]
     assert max(wrapped) < 4 * NOISE_RAD
     assert float(np.mean(wrapped)) < NOISE_RAD

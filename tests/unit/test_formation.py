@@ -30,7 +30,9 @@ accels = vec4(0.5, 1.0, -0.2, 0.2)
 offsets = st.builds(lambda x, y: np.array([x, y]), st.floats(-2, 2), st.floats(-2, 2))
 
 
-def along(xi: np.ndarray, rate: np.ndarray, accel: np.ndarray, t: float) -> tuple[np.ndarray, ...]:
+def along(
+    xi: np.ndarray, rate: np.ndarray, accel: np.ndarray, t: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """xi(t) on the quadratic through xi with the given rate and constant accel."""
     return xi + rate * t + 0.5 * accel * t * t, rate + accel * t, accel
 
@@ -57,7 +59,9 @@ def test_velocity_and_acceleration_match_finite_differences(
 def test_position_is_centre_plus_scaled_rotated_offset(xi: np.ndarray, offset: np.ndarray) -> None:
     tg = target(xi, np.zeros(4), np.zeros(4), offset)
     c, s = math.cos(xi[2]), math.sin(xi[2])
-    expected = xi[:2] + xi[3] * np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]])
+    expected = xi[:2] + xi[3] * np.array(
+        [c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]]
+    )
     assert tg.position == pytest.approx(expected)
     assert tg.velocity == pytest.approx([0.0, 0.0])
     assert tg.acceleration == pytest.approx([0.0, 0.0])

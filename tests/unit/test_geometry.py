@@ -178,7 +178,9 @@ def test_saturation_examples() -> None:
 
 def test_unicycle_straight_and_spin() -> None:
     assert unicycle_step(0.0, 0.0, 0.0, 0.1, 0.0, 2.0) == pytest.approx((0.2, 0.0, 0.0))
-    assert unicycle_step(1.0, 1.0, math.pi / 2, 0.1, 0.0, 1.0) == pytest.approx((1.0, 1.1, math.pi / 2))
+    assert unicycle_step(1.0, 1.0, math.pi / 2, 0.1, 0.0, 1.0) == pytest.approx(
+        (1.0, 1.1, math.pi / 2)
+    )
     x, y, th = unicycle_step(0.0, 0.0, 0.0, 0.0, 1.0, math.pi / 2)
     assert (x, y) == pytest.approx((0.0, 0.0)) and th == pytest.approx(math.pi / 2)
 

@@ -32,7 +32,9 @@ def test_duplicate_edges_count_once() -> None:
     assert a.tolist() == [[0, 1], [1, 0]]
 
 
-@pytest.mark.parametrize(("edge", "match"), [((1, 1), "self-loop"), ((0, 3), "outside"), ((-1, 0), "outside")])
+@pytest.mark.parametrize(
+    ("edge", "match"), [((1, 1), "self-loop"), ((0, 3), "outside"), ((-1, 0), "outside")]
+)
 def test_bad_edges_are_rejected(edge: tuple[int, int], match: str) -> None:
     with pytest.raises(ValueError, match=match):
         graph.adjacency(3, [edge])

@@ -76,6 +76,8 @@ def test_unicast_data_socket_binds_the_interface_and_the_data_port() -> None:
     assert not [
         v for kind, v in sock.calls if kind == "setsockopt" and v[1] == socket.IP_ADD_MEMBERSHIP
     ]
+    # No SO_REUSEADDR: a second bridge on the same port must fail, not share the frames.
+    assert ("setsockopt", (socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)) not in sock.calls
 
 
 def test_command_socket_uses_an_ephemeral_port_on_the_interface() -> None:

@@ -89,9 +89,7 @@ truths = st.builds(
     poses=st.dictionaries(names, vec3, max_size=6),
     velocities=st.dictionaries(names, vec2, max_size=6),
 )
-any_message = st.one_of(
-    poses, agent_states, leader_states, formations, commands, statuses, truths
-)
+any_message = st.one_of(poses, agent_states, leader_states, formations, commands, statuses, truths)
 
 
 def sample_pose() -> Pose:
@@ -193,13 +191,13 @@ def test_nan_in_a_status_value_is_rejected() -> None:
     ids=["str", "true", "false", "none", "list", "map"],
 )
 def test_wrong_types_for_numbers_are_rejected(value: Any) -> None:
-    with pytest.raises(ProtocolError, match="pose.x"):
+    with pytest.raises(ProtocolError, match=r"pose\.x"):
         decode(tampered(sample_pose(), x=value), Pose)
 
 
 def test_command_velocity_as_string_is_rejected() -> None:
     cmd = Command(robot="tb3_1", seq=1, stamp=1.0, v=0.1, w=0.0)
-    with pytest.raises(ProtocolError, match="cmd.v"):
+    with pytest.raises(ProtocolError, match=r"cmd\.v"):
         decode(tampered(cmd, v="0.1"), Command)
 
 
@@ -297,14 +295,14 @@ def test_wrong_or_missing_type_field_is_rejected(kind: Any) -> None:
 
 
 def test_extra_fields_are_rejected() -> None:
-    with pytest.raises(ProtocolError, match="pose.speed"):
+    with pytest.raises(ProtocolError, match=r"pose\.speed"):
         decode(tampered(sample_pose(), speed=1.0), Pose)
 
 
 def test_missing_fields_are_rejected() -> None:
     body = body_of(sample_pose())
     del body["x"]
-    with pytest.raises(ProtocolError, match="pose.x"):
+    with pytest.raises(ProtocolError, match=r"pose\.x"):
         decode(pack(body), Pose)
 
 
@@ -418,8 +416,9 @@ msgpack_values = st.recursive(
     | st.floats()
     | st.text(max_size=20)
     | st.binary(max_size=8),
-    lambda children: st.lists(children, max_size=4)
-    | st.dictionaries(st.text(max_size=8), children, max_size=4),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4)
+    ),
     max_leaves=12,
 )
 
@@ -461,7 +460,7 @@ def test_constructing_a_message_with_nan_fails() -> None:
 def test_messages_are_frozen() -> None:
     pose = sample_pose()
     with pytest.raises(ValueError):
-        pose.x = 2.0  # type: ignore[misc]
+        pose.x = 2.0
 
 
 # ---- key expressions ----

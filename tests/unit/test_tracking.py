@@ -34,6 +34,12 @@ def limited(v: float, w: float, previous: tuple[float, float]) -> tuple[float, f
     return limit(v, w, previous, DT, BURGER, *ACCEL)
 
 
+def drive(pose: np.ndarray, v: float, w: float) -> np.ndarray:
+    """One control period of the exact unicycle."""
+    x, y, th = unicycle_step(float(pose[0]), float(pose[1]), float(pose[2]), v, w, DT)
+    return np.array([x, y, th])
+
+
 # ---- move_to_pose (report eq. 3.9) ----
 
 
@@ -53,7 +59,9 @@ def test_report_gains_are_table_4_3_and_stable() -> None:
         (-1.0, -2.0, 1.0, ["3.10", "3.11", "3.12"]),
     ],
 )
-def test_stability_conditions(k_rho: float, k_alpha: float, k_beta: float, broken: list[str]) -> None:
+def test_stability_conditions(
+    k_rho: float, k_alpha: float, k_beta: float, broken: list[str]
+) -> None:
     problems = check_move_to_pose(MoveToPoseGains(k_rho, k_alpha, k_beta, 0.1, 0.1))
     assert len(problems) == len(broken)
     for eq, text in zip(broken, problems, strict=True):
@@ -98,7 +106,7 @@ def test_move_to_pose_reaches_the_report_tolerances_from_random_starts(
         if (v, w) == (0.0, 0.0) and command == (0.0, 0.0):
             break
         command = (v, w)
-        pose = np.array(unicycle_step(*pose, v, w, DT))
+        pose = drive(pose, v, w)
     assert command == (0.0, 0.0), "still moving after 90 s"
     assert math.hypot(*(goal - pose[:2])) < REPORT.position_tolerance_m
     assert abs(wrap_angle(gth - pose[2])) < REPORT.heading_tolerance_rad
@@ -107,12 +115,11 @@ def test_move_to_pose_reaches_the_report_tolerances_from_random_starts(
 def test_move_to_pose_from_the_reports_start() -> None:
     # Table 4.3 gains, (0.3, 0.4, 30 deg) to (0, 0, 0), unlimited as in the report's simulation.
     pose = np.array([0.3, 0.4, math.radians(30)])
-    for k in range(int(60 / DT)):
-        v, w = move_to_pose(pose, np.zeros(2), 0.0, REPORT)
-        if (v, w) == (0.0, 0.0):
-            break
-        pose = np.array(unicycle_step(*pose, v, w, DT))
-    assert k * DT < 15.0
+    elapsed = 0.0
+    while (command := move_to_pose(pose, np.zeros(2), 0.0, REPORT)) != (0.0, 0.0):
+        pose = drive(pose, *command)
+        elapsed += DT
+        assert elapsed < 15.0, "the report's motion took about 8-14 s"
     assert math.hypot(*pose[:2]) < 0.1 and abs(pose[2]) < math.radians(5)
 
 
@@ -145,7 +152,7 @@ def run_track(
         errors.append(math.hypot(*(p_d - pose[:2])))
         commands.append(command)
         holding.append(state.holding)
-        pose = np.array(unicycle_step(*pose, *command, DT))
+        pose = drive(pose, *command)
     return np.array(errors), commands, holding, pose
 
 
@@ -200,7 +207,9 @@ def test_hold_band_hysteresis() -> None:
 
 def test_no_hold_for_a_moving_target_even_when_close() -> None:
     p = np.array([0.0, 0.0, 0.0])
-    v, w, s = track(p, np.array([0.001, 0.0]), np.array([0.1, 0.0]), np.zeros(2), TRACK, TrackerState())
+    v, _, s = track(
+        p, np.array([0.001, 0.0]), np.array([0.1, 0.0]), np.zeros(2), TRACK, TrackerState()
+    )
     assert v > 0.09 and not s.holding
 
 
@@ -215,7 +224,9 @@ def test_track_drives_backwards_to_a_target_behind() -> None:
 
 def test_track_feeds_forward_the_target_velocity() -> None:
     p = np.array([0.0, 0.0, 0.0])
-    v, w, _ = track(p, np.array([0.0, 0.0]), np.array([0.1, 0.0]), np.zeros(2), TRACK, TrackerState())
+    v, w, _ = track(
+        p, np.array([0.0, 0.0]), np.array([0.1, 0.0]), np.zeros(2), TRACK, TrackerState()
+    )
     assert v == pytest.approx(0.1) and w == pytest.approx(0.0)
 
 
@@ -245,7 +256,9 @@ def test_limit_never_exceeds_a_wheel_limit(
 
 @settings(max_examples=500, deadline=None)
 @given(commands)
-def test_limit_keeps_curvature_when_acceleration_does_not_bind(request: tuple[float, float]) -> None:
+def test_limit_keeps_curvature_when_acceleration_does_not_bind(
+    request: tuple[float, float],
+) -> None:
     # A long dt lets any change through: what is left is the curvature-keeping saturation.
     v, w = limit(*request, (0.0, 0.0), 100.0, BURGER, *ACCEL)
     assert (v, w) == pytest.approx(saturate_wheels(*request, BURGER))
@@ -282,3 +295,19 @@ def test_limit_from_rest_ramps_up(request: tuple[float, float]) -> None:
     v, w = limit(*request, (0.0, 0.0), DT, BURGER, *ACCEL)
     assert abs(v) <= ACCEL[0] * DT + 1e-12
     assert abs(w) <= ACCEL[1] * DT + 1e-12
+
+
+def test_a_static_target_about_to_move_makes_the_robot_face_its_way_first() -> None:
+    here = np.array([0.0, 0.0])
+    zero = np.zeros(2)
+    pose = np.array([0.0, 0.0, 0.0])
+    # About to accelerate toward +y: turn left on the spot, forward.
+    v, w, s = track(pose, here, zero, np.array([0.0, 0.05]), TRACK, TrackerState(holding=True))
+    assert v == 0.0 and w == pytest.approx(TRACK.k_heading * math.pi / 2)
+    assert s.direction == 1 and not s.holding
+    # About to accelerate toward -x, directly behind: back onto it rather than turn round.
+    v, w, s = track(pose, here, zero, np.array([-0.05, 0.0]), TRACK, TrackerState())
+    assert v == 0.0 and w == pytest.approx(0.0) and s.direction == -1
+    # Far from the target, the usual law applies.
+    v, w, s = track(pose, np.array([0.3, 0.0]), zero, np.array([0.0, 0.05]), TRACK, TrackerState())
+    assert v > 0
