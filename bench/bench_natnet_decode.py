@@ -7,6 +7,7 @@ bench/results/natnet_decode.md. One process, one core, best of several timed run
 from __future__ import annotations
 
 import math
+import os
 import platform
 import sys
 import time
@@ -92,7 +93,8 @@ def main() -> int:
         "# NatNet decode throughput",
         "",
         f"`python bench/bench_natnet_decode.py` - NatNet 3.0 frames, one core, "
-        f"Python {platform.python_version()} on {platform.machine()}, best of 5 runs.",
+        f"Python {platform.python_version()} on {platform.machine()}, best of 5 runs, "
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores.",
         "",
         "| frame | bytes | frames/s | us/frame |",
         "| --- | ---: | ---: | ---: |",

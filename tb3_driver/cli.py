@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import signal
 from dataclasses import dataclass, field
 from typing import Annotated, Any
@@ -37,10 +38,33 @@ class DrivePlan:
 
 
 def driver_options(
-    port: str | None, namespace: str | None, domain: int | None, stamped: bool | None
+    port: str | None,
+    namespace: str | None,
+    domain: int | None,
+    stamped: bool | None,
+    flavour: str | None = None,
+    extra: list[str] | None = None,
 ) -> dict[str, Any]:
-    """The options dict for the back end: only what was given."""
-    given = {"port": port, "namespace": namespace, "domain": domain, "stamped": stamped}
+    """The options dict for the back end: only what was given.
+
+    `extra` holds `KEY=VALUE` strings for any other back-end option; values are read as
+    JSON when they parse (numbers, true/false), else kept as strings.
+    """
+    given: dict[str, Any] = {
+        "port": port,
+        "namespace": namespace,
+        "domain": domain,
+        "stamped": stamped,
+        "flavour": flavour,
+    }
+    for item in extra or []:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--option {item!r}: expected KEY=VALUE")
+        try:
+            given[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            given[key] = raw
     return {key: value for key, value in given.items() if value is not None}
 
 
@@ -160,6 +184,12 @@ def drive(
         bool | None,
         typer.Option("--stamped/--no-stamped", help="dds/zenoh-ros2: TwistStamped (Jazzy+)."),
     ] = None,
+    flavour: Annotated[
+        str | None, typer.Option(help="zenoh-ros2: bridge (zenoh-bridge-ros2dds) or rmw.")
+    ] = None,
+    option: Annotated[
+        list[str] | None, typer.Option(help="Any other back-end option as KEY=VALUE.")
+    ] = None,
     robot: Annotated[str, typer.Option(help="Robot name.")] = "tb3",
     bus: Annotated[
         str | None, typer.Option(help="Bus for back ends that need one (local:PORT, ...).")
@@ -169,6 +199,11 @@ def drive(
     ] = 0.3,
 ) -> None:
     """Send one velocity for a while through a driver back end, then zero; print telemetry."""
+    try:
+        options = driver_options(port, namespace, domain, stamped, flavour, option)
+    except ValueError as exc:
+        typer.echo(f"drive: {exc}", err=True)
+        raise typer.Exit(2) from None
     plan = DrivePlan(
         driver=driver,
         robot=robot,
@@ -176,7 +211,7 @@ def drive(
         w=w,
         duration_s=duration,
         rate_hz=rate,
-        options=driver_options(port, namespace, domain, stamped),
+        options=options,
         bus=bus,
         watchdog_s=watchdog,
     )
