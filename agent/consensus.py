@@ -26,6 +26,19 @@ hands on a rate one message old, and while the leader accelerates (the start of 
 formation) the averaged rates lag behind it; measured on f4, the estimates trailed the leader
 by 1-1.8 cm during its 2 s ramp.
 
+Discrete time needs one change to the averaging. With one-tick-old neighbour rates, the rate
+update is the iteration rate(k) = W rate(k-1) with W = D^-1 A (or (D + B)^-1 A): on a
+bipartite graph W has the eigenvalue -1, so two agents without a leader swap rates every
+tick and the oscillation grows, and a long path informed at one end diverges at 50 Hz. The
+agent's own previous rate therefore joins its average with the same weight as a neighbour
+(the report's normalisation already counts "the agent itself" as one more term): W becomes
+(D + I)^-1 (A + I), whose eigenvalues lie in (-1, 1] on any graph. The fixed point, and so
+the formation, is unchanged.
+
+Cycles of the graph admit "twisted" equilibria of theta (headings 2 pi / n apart around the
+cycle), as any consensus with wrapped differences does; agents start from theta = 0 (see
+agent.formation.frame_for), which never puts them there.
+
 This module is pure: arrays in, arrays out, no clocks.
 """
 
@@ -39,6 +52,7 @@ import numpy as np
 from swarm.geometry import FloatArray, wrap_angle
 
 THETA = 2  # index of the orientation in xi
+SELF_WEIGHT = 1.0
 
 
 @dataclass(frozen=True)
@@ -119,8 +133,19 @@ def consensus_step(
     leader: Neighbour | None,
     kappa: float,
     previous_accel: FloatArray | None = None,
+    self_weight: float = SELF_WEIGHT,
 ) -> ConsensusResult:
-    """One tick: propagate the estimate to now, then its new rate (eq. 3.35 or 3.36)."""
+    """One tick: propagate the estimate to now, then its new rate (eq. 3.35 or 3.36).
+
+    The agent's own previous rate joins the average with `self_weight` (its kappa term is
+    zero: it agrees with itself). See the module docstring for why.
+    """
     xi = propagate(xi_i, previous_rate, elapsed_s, previous_accel)
-    rate, accel = consensus_rate(xi, neighbours, leader, kappa)
+    if not neighbours and leader is None:
+        return ConsensusResult(xi, np.zeros(4), np.zeros(4))
+    own_rate = np.asarray(previous_rate, dtype=np.float64)
+    if previous_accel is not None:
+        own_rate = own_rate + np.asarray(previous_accel, dtype=np.float64) * elapsed_s
+    me = Neighbour(xi, own_rate, 0.0, previous_accel, weight=self_weight)
+    rate, accel = consensus_rate(xi, [*neighbours, me], leader, kappa)
     return ConsensusResult(xi, rate, accel)

@@ -9,17 +9,17 @@ Theory of operation.
   h_ij = |q_i - q_j|^2 - D^2 with D = min_distance_m + 2 l: the points keep D apart, so the
   centres keep at least `min_distance_m` whatever the headings. The pair condition
   dh/dt = 2 (q_i - q_j) . (u_i - u_j) >= -gamma h keeps h >= 0 forward in time and drives
-  it back up from below. Each robot enforces its share, as a half-plane on its own u_i:
-  cooperative others (agents of this swarm, running this same filter) share the pair's
-  condition equally. With both current point velocities known (this robot's from its last
-  command, the other's estimated from its poses, see `MotionTracker`) the split is taken
-  about them, 2 d . u_i >= d . (u_i_now + u_j_now) - gamma h / 2 (d = q_i - q_j), so robots
-  moving together (a roundabout) are not held back; without them it is the plain half,
-  2 d . u_i >= -gamma h / 2. Either way the two halves add up to the pair's condition; the
-  velocity-free form needs no estimate at all, the other holds up to the estimates' error.
-  Others that do not cooperate (stopped, lost or unknown robots) are this robot's whole
-  responsibility and are assumed to keep their last known point velocity, or to stand
-  still when it is unknown: 2 d . u_i >= -gamma h + 2 d . u_j.
+  it back up from below. Each robot enforces its share, a half-plane on its own u_i
+  (d = q_i - q_j below). Cooperative others (agents of this swarm, running this same
+  filter) share the pair's condition equally, 2 d . u_i >= -gamma h / 2: the two halves
+  add up to the pair's condition, and no velocity estimate is needed, so the guarantee
+  does not depend on one. (Sharing it about both robots' current velocities instead, as
+  ORCA does, would let robots that move together stay closer; in closed-loop runs it made
+  the problem infeasible in crowds and bought no speed once the symmetry is broken, so it
+  was left out.) Others that do not cooperate (stopped, lost or unknown robots) are this
+  robot's whole responsibility and are assumed to keep their last known point velocity
+  (from `MotionTracker`), or to stand still when it is unknown:
+  2 d . u_i >= -gamma h + 2 d . u_j.
 - The wheel limits |v +- w L/2| <= max wheel speed, |v| <= max_linear, |w| <= max_angular
   are half-planes in z too, and always hard. The command is the solution of
   min |z - z_nominal|^2 over all the half-planes, the nominal first saturated with its
@@ -28,7 +28,9 @@ Theory of operation.
 - When the barriers and the wheel limits cannot all hold (robots already too close, or a
   non-cooperative robot closing faster than this one can escape), the barriers are relaxed
   by the least common slack that makes the problem feasible (a 3-variable LP), the wheel
-  limits stay hard, and the result says `relaxed`.
+  limits stay hard, and the result says `relaxed`. Nothing else can make it infeasible:
+  while every h >= 0 and no other robot closes in by itself, standing still satisfies
+  every barrier.
 - Deadlock escape. A symmetric encounter (two robots head-on, a ring of robots converging
   on one point) can freeze where the barriers cancel the nominal exactly. When the filtered
   point speed falls below `deadlock_ratio` of the nominal's while a barrier binds, the
@@ -110,7 +112,7 @@ class Other:
     y: float
     yaw: float
     # World-frame velocity of its look-ahead point (m/s), when known: a non-cooperative
-    # robot is assumed to keep it; for a cooperative one it is used with `current`.
+    # robot is assumed to keep it; a cooperative one avoids by itself and it is not used.
     velocity: tuple[float, float] | None = None
     cooperative: bool = True
 
@@ -209,12 +211,15 @@ def least_slack(
         [np.column_stack([a_hard, np.zeros(m_h)]), np.column_stack([a_soft, np.ones(m_s)])]
     )
     rhs = np.concatenate([b_hard, b_soft])
-    idx = _triples(len(rhs))
+    idx = _triples(m_h, m_s)
     mats = rows[idx]
     dets = np.einsum("ij,ij->i", mats[:, 0], np.cross(mats[:, 1], mats[:, 2]))
     ok = np.abs(dets) > _PARALLEL
     sols = np.linalg.solve(mats[ok], rhs[idx[ok]][..., None])[..., 0]
-    feasible = np.all(sols @ rows.T - rhs >= -1e-7, axis=1)
+    residual = np.min(sols @ rows.T - rhs, axis=1)
+    feasible = residual >= -FEAS_TOL
+    if not bool(feasible.any()):  # round-off on ill-conditioned vertices only
+        feasible = residual >= -1e-6
     sols = sols[feasible]
     if len(sols) == 0:  # only if the hard polygon itself is empty, which the limits exclude
         raise ValueError("wheel-limit polygon is empty")
@@ -225,69 +230,71 @@ def least_slack(
 @functools.cache
 def _pairs(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
     i, j = np.triu_indices(n, 1)
+    i.flags.writeable = j.flags.writeable = False
     return i, j
 
 
 @functools.cache
-def _triples(n: int) -> npt.NDArray[np.intp]:
-    return np.array(list(itertools.combinations(range(n), 3)), dtype=np.intp).reshape(-1, 3)
+def _triples(n_hard: int, n_soft: int) -> npt.NDArray[np.intp]:
+    """Row triples with at least one soft row (three hard rows never fix s)."""
+    n = n_hard + n_soft
+    t = [c for c in itertools.combinations(range(n), 3) if c[2] >= n_hard]
+    out = np.array(t, dtype=np.intp).reshape(-1, 3)
+    out.flags.writeable = False
+    return out
 
 
 # ---- the filter ----
 
 
+@functools.cache
 def wheel_halfplanes(limits: DiffDriveLimits, look_ahead_m: float) -> tuple[FloatArray, FloatArray]:
-    """The wheel and body limits as unit-normal half-planes a @ z >= b in z = (v, l w)."""
+    """The wheel and body limits as unit-normal half-planes a @ z >= b in z = (v, l w).
+
+    Body limits already implied by the wheels' (as on the Burger) are left out: fewer rows,
+    fewer candidate vertices.
+    """
     k = 0.5 * limits.wheel_separation_m / look_ahead_m  # rim speed = v +- k z1
-    wheel, lin = limits.max_wheel_speed_mps, limits.max_linear_mps
-    ang = limits.max_angular_radps * look_ahead_m
+    wheel = limits.max_wheel_speed_mps
     n = math.hypot(1.0, k)
-    a = np.array(
-        [
-            [-1.0 / n, -k / n],
-            [1.0 / n, k / n],
-            [-1.0 / n, k / n],
-            [1.0 / n, -k / n],
-            [-1.0, 0.0],
-            [1.0, 0.0],
-            [0.0, -1.0],
-            [0.0, 1.0],
-        ]
-    )
-    b = -np.array([wheel / n, wheel / n, wheel / n, wheel / n, lin, lin, ang, ang])
+    rows = [[-1.0 / n, -k / n], [1.0 / n, k / n], [-1.0 / n, k / n], [1.0 / n, -k / n]]
+    rhs = [-wheel / n] * 4
+    if limits.max_linear_mps < wheel:
+        rows += [[-1.0, 0.0], [1.0, 0.0]]
+        rhs += [-limits.max_linear_mps] * 2
+    ang = limits.max_angular_radps * look_ahead_m
+    if ang < wheel / k:
+        rows += [[0.0, -1.0], [0.0, 1.0]]
+        rhs += [-ang] * 2
+    a, b = np.array(rows), np.array(rhs)
+    a.flags.writeable = b.flags.writeable = False  # cached: shared by every call
     return a, b
 
 
-def barrier_halfplanes(
-    pose: FloatArray,
-    others: Sequence[Other],
-    p: SafetyParams,
-    current: tuple[float, float] | None = None,
-) -> tuple[FloatArray, FloatArray, list[str], float]:
-    """Barrier half-planes in z for the others in range; their names; the least distance."""
+@dataclass(frozen=True)
+class Barriers:
+    a: FloatArray  # unit-normal rows: a @ z >= b
+    b: FloatArray
+    names: list[str]
+    nearest_m: float  # smallest centre distance in range (inf if nobody is)
+    coincident: bool  # some look-ahead points coincide: no barrier can hold there
+
+
+def barrier_halfplanes(pose: FloatArray, others: Sequence[Other], p: SafetyParams) -> Barriers:
+    """Barrier half-planes in z for the others in range."""
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     ahead = p.look_ahead_m
-    empty = np.zeros((0, 2)), np.zeros(0)
+    none = Barriers(np.zeros((0, 2)), np.zeros(0), [], math.inf, False)
     if not others:
-        return *empty, [], math.inf
+        return none
     o = np.array(
-        [
-            (
-                q.x,
-                q.y,
-                q.yaw,
-                *(q.velocity or (0.0, 0.0)),
-                q.velocity is not None,
-                q.cooperative,
-            )
-            for q in others
-        ],
+        [(q.x, q.y, q.yaw, *(q.velocity or (0.0, 0.0)), q.cooperative) for q in others],
         dtype=np.float64,
     )
     centre = np.hypot(o[:, 0] - x, o[:, 1] - y)
     near = centre <= p.sensing_range_m
     if not bool(near.any()):
-        return *empty, [], math.inf
+        return none
     o, centre = o[near], centre[near]
     names = [q.name for q, n in zip(others, near, strict=True) if n]
     c, s = math.cos(th), math.sin(th)
@@ -298,27 +305,28 @@ def barrier_halfplanes(
         ]
     )
     h = np.sum(delta * delta, axis=1) - p.barrier_distance_m**2
-    vel = o[:, 3:5]
-    has_vel, coop = o[:, 5] > 0.5, o[:, 6] > 0.5
-    # Cooperative: half the pair's condition, shared about both current velocities when
-    # known (so robots moving together are not held back); otherwise all of it, the other
-    # keeping its velocity.
+    vel = o[:, 3:5]  # zero where unknown
+    coop = o[:, 5] > 0.5
     bound = np.where(coop, -0.5 * p.gamma * h, -p.gamma * h + 2.0 * np.sum(delta * vel, axis=1))
-    if current is not None:
-        u_i = np.array(
-            [c * current[0] - s * ahead * current[1], s * current[0] + c * ahead * current[1]]
-        )
-        shared = np.sum(delta * (vel + u_i), axis=1)
-        bound = np.where(coop & has_vel, bound + shared, bound)
     # Rows in z: 2 delta . R(th) z = 2 (R(th)^T delta) . z
     normal = 2.0 * np.column_stack(
         [c * delta[:, 0] + s * delta[:, 1], -s * delta[:, 0] + c * delta[:, 1]]
     )
     size = np.hypot(normal[:, 0], normal[:, 1])
-    ok = size > 1e-9  # coincident points give no direction to push in
-    names = [n for n, k in zip(names, ok, strict=True) if k]
-    a = normal[ok] / size[ok, None]
-    return a, bound[ok] / size[ok], names, float(centre.min())
+    rhs = bound / np.maximum(size, 1e-300)
+    flat = size < 1e-9
+    if bool(flat.any()):
+        # Coincident points: dh/dt is zero whatever the command, so no barrier can hold.
+        # Push apart as hard as the wheels allow, along the centres' offset or, when even
+        # the centres coincide, straight back; the caller reports the result as relaxed.
+        for k in np.flatnonzero(flat):
+            dx, dy = x - o[k, 0], y - o[k, 1]
+            d = np.array([c * dx + s * dy, -s * dx + c * dy])
+            size_d = float(np.hypot(*d))
+            normal[k] = d / size_d if size_d > 1e-9 else (-1.0, 0.0)
+            size[k] = 1.0
+            rhs[k] = p.limits.max_wheel_speed_mps
+    return Barriers(normal / size[:, None], rhs, names, float(centre.min()), bool(flat.any()))
 
 
 def safe_command(
@@ -326,25 +334,20 @@ def safe_command(
     nominal: tuple[float, float],
     others: Sequence[Other],
     params: SafetyParams | None = None,
-    current: tuple[float, float] | None = None,
 ) -> SafetyResult:
-    """The admissible (v, w) closest to the nominal, for a robot at pose (x, y, theta).
-
-    `current` is the (v, w) this robot is executing now (its last command); with the
-    cooperative others' velocities it lets the pair's condition be shared about the present
-    motion instead of about standing still.
-    """
+    """The admissible (v, w) closest to the nominal, for a robot at pose (x, y, theta)."""
     p = params or SafetyParams()
     pose_a = np.asarray(pose, dtype=np.float64)
     ahead = p.look_ahead_m
     v_n, w_n = saturate_wheels(float(nominal[0]), float(nominal[1]), p.limits)
     z_nom = np.array([v_n, ahead * w_n])
     a_w, b_w = wheel_halfplanes(p.limits, ahead)
-    a_b, b_b, names, nearest = barrier_halfplanes(pose_a, others, p, current)
+    bars = barrier_halfplanes(pose_a, others, p)
+    a_b, b_b, names, nearest = bars.a, bars.b, bars.names, bars.nearest_m
     if not names:
         return SafetyResult(v_n, w_n, (), nearest, False, False, False)
 
-    relaxed = False
+    relaxed = bars.coincident
     a = np.concatenate([a_w, a_b])
     b = np.concatenate([b_w, b_b])
     z = project(z_nom, a, b)

@@ -491,8 +491,8 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
         if opts.live:
             print(flush=True)
 
-    if not recorder.truth or not recorder.offsets:
-        raise SimError("no ground truth or formation was recorded")
+    if not recorder.truth or not recorder.offsets or not recorder.leader:
+        raise SimError("no ground truth, leader state or formation was recorded")
     truth = [s for s in recorder.truth if s[0] <= t_end]
     trace = build_trace(robots, t0, truth, recorder.leader, recorder.offsets, recorder.commands)
     metrics = summarize(

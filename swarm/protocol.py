@@ -14,7 +14,15 @@ import math
 from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import msgpack
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictInt,
+    ValidationError,
+)
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD_BYTES = 64 * 1024
@@ -40,7 +48,7 @@ Vec2 = tuple[Finite, Finite]
 Vec3 = tuple[Finite, Finite, Finite]
 Vec4 = tuple[Finite, Finite, Finite, Finite]
 Name = Annotated[str, Field(pattern=NAME_PATTERN)]
-Seq = Annotated[int, Field(ge=0, lt=2**63)]
+Seq = Annotated[StrictInt, Field(ge=0, lt=2**63)]
 
 
 class Message(BaseModel):
@@ -60,7 +68,7 @@ class Pose(Message):
     yaw: Finite
     stamp: Finite  # source time, seconds since the Unix epoch
     frame: Seq = 0
-    valid: bool = True
+    valid: StrictBool = True
 
 
 class AgentState(Message):
@@ -76,7 +84,7 @@ class AgentState(Message):
     pose: Vec3
     target: Vec2
     mode: Annotated[str, Field(max_length=32)]
-    informed: bool
+    informed: StrictBool
 
 
 class LeaderState(Message):
@@ -111,7 +119,8 @@ class Command(Message):
     w: Finite
 
 
-StatusValue = Finite | int | bool | Annotated[str, Field(max_length=256)]
+# Order matters: pydantic tries the members left to right, and a bool is also an int.
+StatusValue = StrictBool | StrictInt | Finite | Annotated[str, Field(max_length=256)]
 
 
 class Status(Message):
@@ -140,7 +149,7 @@ class Fault(Message):
 
     kind: ClassVar[str] = "fault"
     target: Name
-    partitioned: bool
+    partitioned: StrictBool
     stamp: Finite
 
 
@@ -170,7 +179,7 @@ def decode(payload: bytes, expected: type[M]) -> M:
     if not isinstance(body, dict):
         raise ProtocolError("not a msgpack map")
     version = body.pop("schema", None)
-    if version != SCHEMA_VERSION:
+    if type(version) is not int or version != SCHEMA_VERSION:
         raise ProtocolError(f"unsupported schema version {version!r}")
     kind = body.pop("type", None)
     if kind != expected.kind:

@@ -247,11 +247,6 @@ def test_non_toml_text_file(tmp_path: Path) -> None:
         load_config(path)
 
 
-@pytest.mark.xfail(
-    reason="BUG: load_config does not catch UnicodeDecodeError from read_text(), so a "
-    "binary (non-UTF-8) file raises UnicodeDecodeError instead of ConfigError",
-    strict=True,
-)
 def test_binary_file_is_a_config_error(tmp_path: Path) -> None:
     path = tmp_path / "image.toml"
     path.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe\x00\x00")
@@ -259,11 +254,6 @@ def test_binary_file_is_a_config_error(tmp_path: Path) -> None:
         load_config(path)
 
 
-@pytest.mark.xfail(
-    reason="BUG: load_config catches only FileNotFoundError, so a directory raises "
-    "IsADirectoryError (and an unreadable file PermissionError) instead of ConfigError",
-    strict=True,
-)
 def test_directory_is_a_config_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError):
         load_config(tmp_path)
@@ -310,11 +300,6 @@ def test_check_config_fails_cleanly_on_missing_or_broken_files(
     assert "swarm.toml" in result.stderr
 
 
-@pytest.mark.xfail(
-    reason="BUG: a binary file makes check-config die with an uncaught UnicodeDecodeError "
-    "(traceback) instead of printing a ConfigError and exiting 1",
-    strict=True,
-)
 def test_check_config_fails_cleanly_on_a_binary_file(tmp_path: Path) -> None:
     path = tmp_path / "image.toml"
     path.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")

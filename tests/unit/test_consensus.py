@@ -150,15 +150,16 @@ def leader_rates() -> st.SearchStrategy[np.ndarray]:
     return st.one_of(st.just(ZERO), ramp)
 
 
+# (graph size, edges, informed index, initial xi per agent, xi_d at t = 0, xi_d rate)
+Scenario = tuple[int, list[tuple[int, int]], int, list[np.ndarray], np.ndarray, np.ndarray]
+
 # Headings start within a 2-radian arc around a centre that is often at the +-pi seam. A wider
 # spread lets a cycle of the graph start "twisted" (test_twisted_triangle below).
 ARC = 1.0
 
 
 @st.composite
-def scenarios(
-    draw: st.DrawFn, min_n: int, max_n: int
-) -> tuple[int, list[tuple[int, int]], int, list[np.ndarray], np.ndarray, np.ndarray]:
+def scenarios(draw: st.DrawFn, min_n: int, max_n: int) -> Scenario:
     n, edges = draw(connected_graphs(min_n, max_n))
     informed = draw(st.integers(0, n - 1))
     centre = draw(thetas_near_pi_or_anywhere())
@@ -166,17 +167,12 @@ def scenarios(
     return n, edges, informed, xi0, draw(xi_values(centre, ARC)), draw(leader_rates())
 
 
-def _path_example(
-    static: bool,
-) -> tuple[int, list[tuple[int, int]], int, list[np.ndarray], np.ndarray, np.ndarray]:
+def _path_example(static: bool) -> Scenario:
     n = 8
     rng = np.random.default_rng(0)
     xi0 = [np.array([*rng.uniform(-1, 1, 3), 1.0]) for _ in range(n)]
     rate = ZERO if static else np.array([0.05, 0.0, 0.2, 0.0])
     return n, [(i, i + 1) for i in range(n - 1)], 0, xi0, np.array([0.0, 0.0, 3.1, 1.0]), rate
-
-
-Scenario = tuple[int, list[tuple[int, int]], int, list[np.ndarray], np.ndarray, np.ndarray]
 
 
 def assert_converges(scenario: Scenario) -> None:
@@ -191,12 +187,6 @@ def test_converges_to_xi_d_on_random_connected_graphs_up_to_5(scenario: Scenario
     assert_converges(scenario)
 
 
-@pytest.mark.xfail(
-    reason="BUG: with one-tick-old neighbour rates the discrete law is unstable on long "
-    "bipartite graphs: an 8-robot path informed at one end diverges at 50 Hz, kappa 1.5 "
-    "(linearised spectral radius 1.011; 0.4 % of 7-node graphs are unstable too)",
-    strict=True,
-)
 @settings(max_examples=25, deadline=None)
 @given(scenarios(2, 8))
 @example(_path_example(static=True))
@@ -260,12 +250,6 @@ def test_leaderless_triangle_across_pi_agrees_the_short_way(eps: float) -> None:
     assert run.max_theta_excursion < 2 * eps + 1e-9
 
 
-@pytest.mark.xfail(
-    reason="BUG: leaderless consensus diverges on every bipartite graph (D^-1 A has the "
-    "eigenvalue -1): two agents without a leader oscillate with growing amplitude, "
-    "about 3 % per tick at 50 Hz, kappa 1.5",
-    strict=True,
-)
 def test_leaderless_pair_across_pi_agrees_the_short_way() -> None:
     eps = 0.1
     xi0 = [np.array([0.1, 0.0, math.pi - eps, 1.0]), np.array([-0.1, 0.0, -math.pi + eps, 1.0])]
@@ -381,7 +365,9 @@ def test_step_propagates_by_the_previous_rate_before_the_new_rate() -> None:
     leader = Neighbour(np.array([0.5, 0.0, 0.0, 1.0]), ZERO, 0.0)
     result = consensus_step(xi, previous, 0.5, [], leader, 1.0)
     assert result.xi == pytest.approx([0.5, 0.0, 0.0, 1.0])  # xi + previous * elapsed
-    assert result.xi_rate == pytest.approx(ZERO)  # already on the leader: no correction
+    # Already on the leader, so no kappa correction; the own previous rate is averaged with
+    # the leader's (weight 1 each), as the self term of the discrete law does.
+    assert result.xi_rate == pytest.approx([0.5, 0.0, 0.0, 0.0])
 
 
 def test_inputs_are_not_modified() -> None:

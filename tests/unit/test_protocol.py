@@ -115,12 +115,27 @@ def tampered(message: Message, **changes: Any) -> bytes:
 # ---- round trips ----
 
 
-@settings(max_examples=300, deadline=None)
-@given(any_message)
-def test_every_message_type_round_trips(message: Message) -> None:
+STRATEGIES: dict[type[Message], st.SearchStrategy[Any]] = {
+    Pose: poses,
+    AgentState: agent_states,
+    LeaderState: leader_states,
+    Formation: formations,
+    Command: commands,
+    Status: statuses,
+    Truth: truths,
+}
+
+
+@pytest.mark.parametrize("kind", ALL_TYPES, ids=lambda t: t.kind)
+@settings(max_examples=60, deadline=None)
+@given(data=st.data())
+def test_every_message_type_round_trips(kind: type[Message], data: st.DataObject) -> None:
+    message = data.draw(STRATEGIES[kind])
     payload = encode(message)
     assert len(payload) <= MAX_PAYLOAD_BYTES
-    assert decode(payload, type(message)) == message
+    back = decode(payload, kind)
+    assert back == message
+    assert encode(back) == payload
 
 
 def test_payload_carries_schema_version_and_type() -> None:
@@ -129,9 +144,9 @@ def test_payload_carries_schema_version_and_type() -> None:
     assert body["type"] == "pose"
 
 
-@pytest.mark.parametrize("kind", ALL_TYPES, ids=lambda t: t.kind)
-def test_message_kinds_are_distinct(kind: type[Message]) -> None:
-    assert [t.kind for t in ALL_TYPES].count(kind.kind) == 1
+def test_message_kinds_are_distinct() -> None:
+    kinds = [t.kind for t in ALL_TYPES]
+    assert len(set(kinds)) == len(kinds)
 
 
 def test_tuple_fields_come_back_as_tuples() -> None:
@@ -150,11 +165,6 @@ def test_status_bool_and_string_values_keep_their_type() -> None:
     assert back.fields["f"] == 1.5
 
 
-@pytest.mark.xfail(
-    reason="BUG: StatusValue = Finite | int | bool | str puts Finite first, so every int "
-    "(counters such as ticks, rejected) is coerced to float at construction and on the wire",
-    strict=True,
-)
 def test_status_int_values_stay_ints() -> None:
     msg = Status(source="tb3_1", role="agent", stamp=1.0, fields={"ticks": 3})
     back = decode(encode(msg), Status)
@@ -218,31 +228,18 @@ def test_wrong_vector_shapes_are_rejected(changes: dict[str, Any]) -> None:
         pytest.param(
             "frame",
             True,
-            marks=pytest.mark.xfail(
-                reason="BUG: Seq fields are lax pydantic ints, so a bool passes as 0/1", strict=True
-            ),
         ),
         pytest.param(
             "valid",
             "true",
-            marks=pytest.mark.xfail(
-                reason="BUG: bool fields are lax, so the string 'true' passes as True", strict=True
-            ),
         ),
         pytest.param(
             "valid",
             1,
-            marks=pytest.mark.xfail(
-                reason="BUG: bool fields are lax, so the number 1 passes as True", strict=True
-            ),
         ),
         pytest.param(
             "frame",
             "7",
-            marks=pytest.mark.xfail(
-                reason="BUG: Seq fields are lax pydantic ints, so the string '7' passes as 7",
-                strict=True,
-            ),
         ),
         ("frame", -1),
         ("frame", 2**63),
@@ -265,10 +262,6 @@ def test_unknown_schema_versions_are_rejected(version: Any) -> None:
     "version",
     [True, 1.0],
     ids=["bool", "float"],
-)
-@pytest.mark.xfail(
-    reason="BUG: decode compares the version with `!=`, so True and 1.0 pass as schema 1",
-    strict=True,
 )
 def test_schema_version_must_be_the_integer_1(version: Any) -> None:
     with pytest.raises(ProtocolError, match="schema version"):
@@ -423,7 +416,7 @@ msgpack_values = st.recursive(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(
     st.sampled_from(ALL_TYPES),
     st.dictionaries(

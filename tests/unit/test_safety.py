@@ -44,6 +44,22 @@ others_st = st.lists(
     max_size=8,
 )
 
+# Others around a robot at the origin, mostly near enough for their barriers to bind.
+crowd_st = st.lists(
+    st.builds(
+        lambda k, r, a, yaw, coop: Other(
+            f"r{k}", r * math.cos(a), r * math.sin(a), yaw, None, coop
+        ),
+        k=st.integers(0, 99),
+        r=st.floats(0.34, 0.8),
+        a=angle,
+        yaw=angle,
+        coop=st.booleans(),
+    ),
+    min_size=1,
+    max_size=8,
+)
+
 
 def within_wheel_limits(v: float, w: float) -> bool:
     left, right = BURGER.wheel_speeds(v, w)
@@ -61,13 +77,9 @@ def point(x: float, y: float, yaw: float, ahead: float) -> np.ndarray:
 
 
 def barrier_slack(
-    pose: tuple[float, float, float],
-    vw: tuple[float, float],
-    o: Other,
-    p: SafetyParams,
-    current: tuple[float, float] | None = None,
+    pose: tuple[float, float, float], vw: tuple[float, float], o: Other, p: SafetyParams
 ) -> float:
-    """dh/dt share minus its bound for this robot, from the definitions (>= 0: it holds)."""
+    """This robot's share of dh/dt minus its bound, from the definitions (>= 0: it holds)."""
     x, y, th = pose
     ahead = p.look_ahead_m
     d = point(x, y, th, ahead) - point(o.x, o.y, o.yaw, ahead)
@@ -76,19 +88,10 @@ def barrier_slack(
     u = np.array(
         [v * math.cos(th) - ahead * w * math.sin(th), v * math.sin(th) + ahead * w * math.cos(th)]
     )
-    vel = np.zeros(2) if o.velocity is None else np.array(o.velocity)
     if o.cooperative:
         bound = -0.5 * p.gamma * h
-        if o.velocity is not None and current is not None:
-            cv, cw = current
-            u_now = np.array(
-                [
-                    cv * math.cos(th) - ahead * cw * math.sin(th),
-                    cv * math.sin(th) + ahead * cw * math.cos(th),
-                ]
-            )
-            bound += float(d @ (u_now + vel))
     else:
+        vel = np.zeros(2) if o.velocity is None else np.array(o.velocity)
         bound = -p.gamma * h + 2.0 * float(d @ vel)
     return 2.0 * float(d @ u) - bound
 
@@ -98,7 +101,7 @@ def barrier_slack(
 def test_output_never_exceeds_the_wheel_limits(
     x: float, y: float, th: float, v: float, w: float, others: list[Other]
 ) -> None:
-    r = safe_command((x, y, th), (v, w), others, P, current=(0.1, 0.3))
+    r = safe_command((x, y, th), (v, w), others, P)
     assert within_wheel_limits(r.v, r.w)
     assert math.isfinite(r.v) and math.isfinite(r.w)
 
@@ -130,30 +133,38 @@ def test_a_distant_robot_in_range_leaves_a_feasible_nominal_alone(
 
 
 @SETTINGS
-@given(x=coord, y=coord, th=angle, v=speed, w=turn, others=others_st, use_current=st.booleans())
+@given(x=coord, y=coord, th=angle, v=speed, w=turn, others=others_st)
 def test_the_result_satisfies_every_barrier(
-    x: float,
-    y: float,
-    th: float,
-    v: float,
-    w: float,
-    others: list[Other],
-    use_current: bool,
+    x: float, y: float, th: float, v: float, w: float, others: list[Other]
 ) -> None:
-    current = (0.05, -0.4) if use_current else None
-    r = safe_command((x, y, th), (v, w), others, P, current=current)
+    r = safe_command((x, y, th), (v, w), others, P)
     assume(not r.relaxed)
     for o in others:
         if math.hypot(o.x - x, o.y - y) <= P.sensing_range_m:
-            assert barrier_slack((x, y, th), (r.v, r.w), o, P, current) >= -1e-6
+            assert barrier_slack((x, y, th), (r.v, r.w), o, P) >= -1e-6
 
 
 @SETTINGS
 @given(x=coord, y=coord, th=angle, v=speed, w=turn, others=others_st)
-def test_the_result_is_the_closest_admissible_command(
+def test_never_relaxed_while_outside_the_barriers_and_others_hold_still(
     x: float, y: float, th: float, v: float, w: float, others: list[Other]
 ) -> None:
+    still = [Other(o.name, o.x, o.y, o.yaw, None, o.cooperative) for o in others]
+    d = P.barrier_distance_m
+    for o in still:
+        gap = point(x, y, th, P.look_ahead_m) - point(o.x, o.y, o.yaw, P.look_ahead_m)
+        assume(float(np.hypot(*gap)) > d)
+    r = safe_command((x, y, th), (v, w), still, P)
+    assert not r.relaxed
+
+
+@SETTINGS
+@given(th=angle, v=speed, w=turn, others=crowd_st)
+def test_the_result_is_the_closest_admissible_command(
+    th: float, v: float, w: float, others: list[Other]
+) -> None:
     """Against scipy's SLSQP on the same problem (scipy is fine in tests, not in the agent)."""
+    x = y = 0.0
     r = safe_command((x, y, th), (v, w), others, P)
     assume(not r.relaxed and not r.escaping)
     ahead = P.look_ahead_m
@@ -286,6 +297,19 @@ def test_head_on_deadlock_escapes_to_the_right() -> None:
     assert r.escaping
     assert r.w < 0  # turns right (clockwise)
     assert within_wheel_limits(r.v, r.w)
+
+
+def test_coincident_robots_push_apart_and_say_so() -> None:
+    # Same centre (a bad pose, or a robot mistaken for another): no barrier can hold, the
+    # command backs away at full speed and the result is flagged.
+    r = safe_command((0.0, 0.0, 0.0), (0.2, 0.0), [Other("twin", 0.0, 0.0, 0.0)], P)
+    assert r.relaxed
+    assert r.v == pytest.approx(-BURGER.max_wheel_speed_mps)
+    assert within_wheel_limits(r.v, r.w)
+    # Points coincide but centres do not (facing each other 2 l apart): away from it.
+    gap = 2 * P.look_ahead_m
+    r = safe_command((0.0, 0.0, 0.0), (0.0, 0.0), [Other("b", gap, 0.0, math.pi)], P)
+    assert r.relaxed and r.v < 0
 
 
 def test_params_are_checked() -> None:

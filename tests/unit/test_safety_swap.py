@@ -28,13 +28,19 @@ class Outcome:
     paths: np.ndarray  # (steps, robots, 3)
 
 
-def go_to_goal(pose: np.ndarray, goal: np.ndarray, ahead: float) -> tuple[float, float]:
-    """Drive the look-ahead point to the goal at up to 0.2 m/s."""
+def xyt(row: np.ndarray) -> tuple[float, float, float]:
+    return float(row[0]), float(row[1]), float(row[2])
+
+
+def go_to_goal(
+    pose: np.ndarray, goal: np.ndarray, ahead: float, top_mps: float = 0.2
+) -> tuple[float, float]:
+    """Drive the look-ahead point to the goal, proportionally, at up to `top_mps`."""
     q = pose[:2] + ahead * np.array([math.cos(pose[2]), math.sin(pose[2])])
     u = 1.0 * (goal - q)
     s = float(np.hypot(*u))
-    if s > 0.2:
-        u *= 0.2 / s
+    if s > top_mps:
+        u *= top_mps / s
     z = rot2(float(pose[2])).T @ u
     return float(z[0]), float(z[1]) / ahead
 
@@ -44,14 +50,19 @@ def swap(
     goals: np.ndarray,
     duration_s: float,
     params: SafetyParams,
-    velocities: str = "none",  # "none", "exact" or "tracked" (noisy poses, MotionTracker)
     pose_noise_m: float = 0.0,
+    blind: frozenset[int] = frozenset(),
+    blind_speed_mps: float = 0.2,
     seed: int = 0,
 ) -> Outcome:
+    """Every robot filters its go-to-goal command, except the `blind` ones, which just drive.
+
+    The others see the blind robots as non-cooperative, moving at the velocity a
+    `MotionTracker` measures from their (noisy) poses.
+    """
     rng = np.random.default_rng(seed)
     n = len(starts)
     poses = starts.astype(np.float64).copy()
-    cmds = np.zeros((n, 2))
     ahead = params.look_ahead_m
     tracker = MotionTracker(ahead)
     arrival: list[float | None] = [None] * n
@@ -61,30 +72,31 @@ def swap(
     for step in range(int(duration_s / DT)):
         t = step * DT
         seen = poses.copy()
-        seen[:, :2] += rng.normal(0.0, pose_noise_m, (n, 2)) if pose_noise_m else 0.0
-        for j in range(n):
-            tracker.observe(str(j), *seen[j], t)
-        new = np.zeros((n, 2))
+        if pose_noise_m:
+            seen[:, :2] += rng.normal(0.0, pose_noise_m, (n, 2))
+        for j in blind:
+            tracker.observe(str(j), *xyt(seen[j]), t)
+        others = [
+            Other(
+                str(j),
+                *xyt(seen[j]),
+                velocity=tracker.velocity(str(j), t) if j in blind else None,
+                cooperative=j not in blind,
+            )
+            for j in range(n)
+        ]
+        cmds = np.zeros((n, 2))
         for i in range(n):
-            others = []
-            for j in range(n):
-                if j == i:
-                    continue
-                vel: tuple[float, float] | None = None
-                if velocities == "exact":
-                    u = rot2(float(poses[j, 2])) @ np.array([cmds[j, 0], ahead * cmds[j, 1]])
-                    vel = (float(u[0]), float(u[1]))
-                elif velocities == "tracked":
-                    vel = tracker.velocity(str(j), t)
-                others.append(Other(str(j), *map(float, seen[j]), velocity=vel))
-            current = None if velocities == "none" else (float(cmds[i, 0]), float(cmds[i, 1]))
-            r = safe_command(seen[i], go_to_goal(seen[i], goals[i], ahead), others, params, current)
-            new[i] = (r.v, r.w)
+            nominal = go_to_goal(seen[i], goals[i], ahead, blind_speed_mps if i in blind else 0.2)
+            if i in blind:
+                cmds[i] = saturate_wheels(*nominal, params.limits)
+                continue
+            r = safe_command(seen[i], nominal, others[:i] + others[i + 1 :], params)
+            cmds[i] = (r.v, r.w)
             escapes += r.escaping
             relaxed += r.relaxed
-        cmds = new
         for i in range(n):
-            poses[i] = unicycle_step(*map(float, poses[i]), *map(float, cmds[i]), DT)
+            poses[i] = unicycle_step(*xyt(poses[i]), float(cmds[i, 0]), float(cmds[i, 1]), DT)
         path.append(poses.copy())
         d = np.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
         smallest = min(smallest, float(d[np.triu_indices(n, 1)].min()))
@@ -107,24 +119,36 @@ def antipodal(
     return starts, -starts[:, :2].copy()
 
 
-@pytest.mark.parametrize(
-    ("velocities", "jitter", "bound_s"),
-    [("none", 0.0, 60.0), ("exact", 0.0, 40.0), ("exact", 0.03, 40.0)],
-)
-def test_eight_robots_cross_the_circle_safely(
-    velocities: str, jitter: float, bound_s: float
-) -> None:
-    starts, goals = antipodal(8, 1.0, jitter, seed=2)
-    out = swap(starts, goals, bound_s, SafetyParams(), velocities=velocities)
+@pytest.mark.parametrize(("jitter", "seed"), [(0.0, 0), (0.01, 1), (0.05, 2)])
+def test_eight_robots_cross_the_circle_safely(jitter: float, seed: int) -> None:
+    starts, goals = antipodal(8, 1.0, jitter, seed)
+    out = swap(starts, goals, 60.0, SafetyParams())
     assert out.min_separation_m >= 0.2
     assert all(a is not None for a in out.arrival_s), out.arrival_s
+    # Standing still always satisfies the barriers of cooperative robots outside D.
     assert out.relaxed == 0
 
 
-def test_eight_robots_with_noisy_poses_and_tracked_velocities() -> None:
+def test_eight_robots_with_noisy_poses() -> None:
     starts, goals = antipodal(8, 1.0, 0.01, seed=4)
+    out = swap(starts, goals, 60.0, SafetyParams(), pose_noise_m=0.002, seed=5)
+    assert out.min_separation_m >= 0.2
+    assert all(a is not None for a in out.arrival_s), out.arrival_s
+
+
+def test_a_blind_robot_crossing_the_swap_is_avoided() -> None:
+    # Robot 0 runs no filter and drives straight through at 0.1 m/s; the seven others
+    # treat it as non-cooperative and take its whole share, from its tracked velocity.
+    starts, goals = antipodal(8, 1.0, 0.01, seed=6)
     out = swap(
-        starts, goals, 60.0, SafetyParams(), velocities="tracked", pose_noise_m=0.002, seed=5
+        starts,
+        goals,
+        60.0,
+        SafetyParams(),
+        pose_noise_m=0.002,
+        blind=frozenset({0}),
+        blind_speed_mps=0.1,
+        seed=7,
     )
     assert out.min_separation_m >= 0.2
     assert all(a is not None for a in out.arrival_s), out.arrival_s
@@ -138,7 +162,7 @@ def test_without_the_filter_they_would_collide() -> None:
     for _ in range(int(12.0 / DT)):
         for i in range(8):
             v, w = saturate_wheels(*go_to_goal(poses[i], goals[i], 0.05), BURGER)
-            poses[i] = unicycle_step(*map(float, poses[i]), v, w, DT)
+            poses[i] = unicycle_step(*xyt(poses[i]), v, w, DT)
         d = np.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
         smallest = min(smallest, float(d[np.triu_indices(8, 1)].min()))
     assert smallest < 0.05

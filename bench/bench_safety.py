@@ -1,0 +1,235 @@
+"""Cost per control tick of the safety filter and the pose filter, and the 8-robot swap.
+
+Run: `python bench/bench_safety.py`; prints the figures and writes bench/results/safety.md.
+Target: `safe_command` under 1 ms with 8 robots in range (p99, one core). The closed-loop
+part repeats the issue's acceptance in pure form (8 robots cross a 1 m circle: every pair
+>= 0.2 m apart, every robot arrives), with a go-to-goal nominal and with the agent's own
+tracker (`agent.tracking.track` + `limit`) as nominal.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from agent.estimator import PoseFilter
+from agent.safety import Other, SafetyParams, safe_command
+from agent.tracking import TrackerState, TrackGains, limit, track
+from swarm.geometry import BURGER, rot2, unicycle_step
+
+TARGET_US = 1000.0
+DT = 0.02
+RESULT = Path(__file__).resolve().parent / "results" / "safety.md"
+P = SafetyParams()
+
+
+def timed(fn: Callable[[], object], n: int = 3000) -> tuple[float, float, float]:
+    """Mean, p50 and p99 of one call, microseconds."""
+    for _ in range(200):
+        fn()
+    samples = np.empty(n)
+    for k in range(n):
+        t0 = time.perf_counter()
+        fn()
+        samples[k] = time.perf_counter() - t0
+    us = samples * 1e6
+    return float(us.mean()), float(np.percentile(us, 50)), float(np.percentile(us, 99))
+
+
+def ring(n: int, radius: float, coop: bool = True) -> list[Other]:
+    a = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False) + 0.1
+    return [
+        Other(f"r{k}", radius * math.cos(t), radius * math.sin(t), t + math.pi, (0.05, 0.0), coop)
+        for k, t in enumerate(a)
+    ]
+
+
+def filter_tick() -> Callable[[], object]:
+    f = PoseFilter()
+    state = {"t": 0.0}
+    f.update(0.0, 0.0, 0.0, 0.0)
+
+    def tick() -> object:
+        t = state["t"] = state["t"] + DT
+        f.update(0.1 * t, 0.0, 0.0, t - 0.004)  # a fresh pose, 4 ms old
+        f.update(0.1 * t, 0.0, 0.0, t - 0.001)
+        e = f.estimate(t)
+        f.command(0.1, 0.0, t)
+        return e
+
+    return tick
+
+
+def timing_rows() -> list[tuple[str, float, float, float]]:
+    pose = np.array([0.0, 0.0, 0.3])
+    cases: list[tuple[str, Callable[[], object]]] = [
+        ("safe_command, nobody in range", lambda: safe_command(pose, (0.2, 0.5), [], P)),
+        (
+            "safe_command, 8 in range, none binding",
+            lambda: safe_command(pose, (0.1, 0.5), ring(8, 0.9), P),
+        ),
+        (
+            "safe_command, 8 in range, several binding",
+            lambda: safe_command(pose, (0.2, 0.5), ring(8, 0.45), P),
+        ),
+        (
+            "safe_command, 1 head-on, deadlock escape",
+            lambda: safe_command((0.0, 0.0, 0.0), (0.2, 0.0), [Other("a", 0.42, 0.0, math.pi)], P),
+        ),
+        (
+            "safe_command, 8 too close, relaxed (LP)",
+            lambda: safe_command(pose, (0.2, 0.5), ring(8, 0.3, coop=False), P),
+        ),
+        ("PoseFilter: 2 updates + estimate + command", filter_tick()),
+    ]
+    rows = []
+    for label, fn in cases:
+        mean, p50, p99 = timed(fn)
+        rows.append((label, mean, p50, p99))
+        print(f"{label}: mean {mean:.0f} us, p50 {p50:.0f} us, p99 {p99:.0f} us")
+    return rows
+
+
+Nominal = Callable[
+    [int, np.ndarray, np.ndarray, list[TrackerState], tuple[float, float]], tuple[float, float]
+]
+
+
+def point_goal(
+    i: int, pose: np.ndarray, goal: np.ndarray, st: list[TrackerState], prev: tuple[float, float]
+) -> tuple[float, float]:
+    q = pose[:2] + P.look_ahead_m * np.array([math.cos(pose[2]), math.sin(pose[2])])
+    u = goal - q
+    s = float(np.hypot(*u))
+    if s > 0.2:
+        u *= 0.2 / s
+    z = rot2(float(pose[2])).T @ u
+    return float(z[0]), float(z[1]) / P.look_ahead_m
+
+
+GAINS = TrackGains(k_position=2.0, k_heading=6.0, hold_enter_m=0.004, hold_exit_m=0.010)
+
+
+def agent_tracker(
+    i: int, pose: np.ndarray, goal: np.ndarray, st: list[TrackerState], prev: tuple[float, float]
+) -> tuple[float, float]:
+    zero = np.zeros(2)
+    v, w, st[i] = track(pose, goal, zero, zero, GAINS, st[i])
+    return limit(v, w, prev, DT, BURGER, 1.0, 8.0)
+
+
+def swap(nominal: Nominal, jitter: float, seed: int, bound_s: float = 90.0) -> dict[str, float]:
+    rng = np.random.default_rng(seed)
+    n = 8
+    a = 2.0 * math.pi * np.arange(n) / n
+    poses = np.column_stack([np.cos(a), np.sin(a), a + math.pi])
+    poses[:, :2] += rng.normal(0.0, jitter, (n, 2))
+    goals = -poses[:, :2].copy()
+    states = [TrackerState() for _ in range(n)]
+    cmds = [(0.0, 0.0)] * n
+    arrived: list[float | None] = [None] * n
+    smallest, relaxed, ticks = math.inf, 0, 0
+    for step in range(int(bound_s / DT)):
+        t = step * DT
+        others = [
+            Other(str(j), float(x), float(y), float(th)) for j, (x, y, th) in enumerate(poses)
+        ]
+        new = []
+        for i in range(n):
+            r = safe_command(
+                poses[i],
+                nominal(i, poses[i], goals[i], states, cmds[i]),
+                others[:i] + others[i + 1 :],
+                P,
+            )
+            new.append((r.v, r.w))
+            relaxed += r.relaxed
+            ticks += 1
+        cmds = new
+        for i in range(n):
+            x, y, th = (float(c) for c in poses[i])
+            poses[i] = unicycle_step(x, y, th, *cmds[i], DT)
+        d = np.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
+        smallest = min(smallest, float(d[np.triu_indices(n, 1)].min()))
+        for i in range(n):
+            if arrived[i] is None and float(np.hypot(*(poses[i, :2] - goals[i]))) < 0.06:
+                arrived[i] = t
+        if all(x is not None for x in arrived):
+            break
+    done = [x for x in arrived if x is not None]
+    return {
+        "min_separation_m": smallest,
+        "arrived": len(done),
+        "last_arrival_s": max(done) if len(done) == n else math.nan,
+        "relaxed_ticks": relaxed,
+        "ticks": ticks,
+    }
+
+
+def main() -> int:
+    rows = timing_rows()
+    worst_p99 = max(p99 for label, _, _, p99 in rows if label.startswith("safe_command"))
+    ok_time = worst_p99 < TARGET_US
+
+    runs = []
+    for name, nominal in (
+        ("go-to-goal (look-ahead point)", point_goal),
+        ("agent tracker", agent_tracker),
+    ):
+        for jitter, seed in ((0.0, 0), (0.01, 1), (0.05, 2), (0.05, 3)):
+            r = swap(nominal, jitter, seed)
+            runs.append((name, jitter, seed, r))
+            print(
+                f"swap, {name}, jitter {jitter} m seed {seed}: min separation "
+                f"{r['min_separation_m']:.3f} m, {r['arrived']}/8 arrived, last at "
+                f"{r['last_arrival_s']:.1f} s, relaxed {r['relaxed_ticks']}"
+            )
+    ok_swap = all(r["min_separation_m"] >= 0.2 and r["arrived"] == 8 for *_, r in runs)
+
+    lines = [
+        "# Safety filter and pose filter",
+        "",
+        f"`python bench/bench_safety.py` - one core, Python {platform.python_version()} on "
+        f"{platform.machine()}, numpy {np.__version__}, load average "
+        f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores. 3000 timed calls per case.",
+        "",
+        "## Cost per call",
+        "",
+        "| case | mean us | p50 us | p99 us |",
+        "| --- | ---: | ---: | ---: |",
+        *[f"| {label} | {m:.0f} | {p50:.0f} | {p99:.0f} |" for label, m, p50, p99 in rows],
+        "",
+        f"Target: `safe_command` p99 < {TARGET_US:.0f} us with 8 robots in range: "
+        f"{'met' if ok_time else 'NOT met'} (worst p99 {worst_p99:.0f} us).",
+        "",
+        "## 8 robots crossing a 1 m circle to the antipodal points (pure closed loop, 50 Hz)",
+        "",
+        "Start positions jittered by the given std (m). Arrived: centre within 6 cm of the goal "
+        "(the go-to-goal law steers the look-ahead point, 5 cm ahead of the centre, onto it).",
+        "",
+        "| nominal | jitter m | seed | min separation m | arrived | last arrival s | relaxed |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        *[
+            f"| {name} | {j} | {s} | {r['min_separation_m']:.3f} | {r['arrived']}/8 | "
+            f"{r['last_arrival_s']:.1f} | {r['relaxed_ticks']} |"
+            for name, j, s, r in runs
+        ],
+        "",
+        f"Acceptance (min separation >= 0.2 m, all arrive): {'met' if ok_swap else 'NOT met'}.",
+        "",
+    ]
+    RESULT.parent.mkdir(parents=True, exist_ok=True)
+    RESULT.write_text("\n".join(lines))
+    print(f"wrote {RESULT}")
+    return 0 if ok_time and ok_swap else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,276 @@
+"""Generates the docker-compose swarm for N robots: deploy/docker-compose.yml and its inputs.
+
+Theory of operation
+-------------------
+Compose cannot turn a number into N services with distinct names, and each agent needs its
+own robot name (`--robot tb3_3`) matching the swarm file. So the number of robots is the
+generator's input, and everything that depends on it is written together, from one
+description, and checked in for the default of 4:
+
+- `docker-compose.yml`: a router, the world, the leader, one service per robot, and two
+  services behind profiles: `mocap` (profile `natnet`: the NatNet bridge, sharing the
+  world's network namespace so the world's NatNet stream stays on 127.0.0.1) and
+  `recorder` (profile `record`: writes the run folder to the `runs` volume for DURATION s);
+- `compose/swarm.toml`: N simulated robots on a ring graph, the first one informed (the
+  kernel's `default_config`);
+- `compose/starts.json`: start poses on a row, 0.6 m apart, facing +y.
+
+What does not depend on N stays a compose variable with a default, read from `.env` or
+`--env-file` at `docker compose up` time: FORMATION, DURATION, SEED, MOCAP, RUN_NAME,
+SWARM_IMAGE. Change ROBOTS and run this script again; `--check` exits 1 when the files on
+disk differ from what it would write (the tests run it).
+
+Every container is a client of the `router` service by name (deploy/zenoh/compose-*.json5),
+multicast scouting off, on a private (internal) network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+import yaml
+
+from swarm.config import default_config, parse_config
+
+HERE = Path(__file__).resolve().parent
+DEFAULT_ROBOTS = 4
+START_SPACING_M = 0.6
+START_ROW_Y_M = -1.0
+
+# Paths inside the containers; tests map them to temporary files.
+INPUTS = "/etc/swarm/sim"
+ZENOH = "/etc/swarm/zenoh"
+RUNS = "/runs"
+CONFIG = f"{INPUTS}/swarm.toml"
+STARTS = f"{INPUTS}/starts.json"
+CLIENT = f"{ZENOH}/compose-client.json5"
+ROUTER = f"{ZENOH}/compose-router.json5"
+ROUTER_PORT = 7447
+
+# The compose variables and their defaults (also written to .env.example).
+VARIABLES: dict[str, str] = {
+    "FORMATION": "circle",
+    "DURATION": "60",
+    "SEED": "1",
+    "MOCAP": "direct",
+    "RUN_NAME": "latest",
+    "SWARM_IMAGE": "swarm-formation:latest",
+}
+
+
+def var(name: str) -> str:
+    return f"${{{name}:-{VARIABLES[name]}}}"
+
+
+def swarm_file(robots: int) -> dict[str, Any]:
+    data = default_config(robots)
+    parse_config(data, "generated swarm file")  # a generator bug must not reach a container
+    return data
+
+
+def starts(names: Sequence[str]) -> dict[str, list[float]]:
+    """A row across the floor, 0.6 m apart (more than the 0.4 m the sim asks), facing +y."""
+    mid = (len(names) - 1) / 2
+    return {
+        n: [round((i - mid) * START_SPACING_M, 3), START_ROW_Y_M, round(math.pi / 2, 4)]
+        for i, n in enumerate(names)
+    }
+
+
+def _base(depends: Mapping[str, str] | None = None) -> dict[str, Any]:
+    svc: dict[str, Any] = {
+        "image": var("SWARM_IMAGE"),
+        "build": {"context": "..", "dockerfile": "deploy/Dockerfile"},
+        "init": True,  # tini as PID 1 forwards SIGTERM, so each process stops its robot
+        "stop_signal": "SIGTERM",
+        "stop_grace_period": "10s",
+        "networks": ["swarm"],
+        "volumes": [f"./compose:{INPUTS}:ro", f"./zenoh:{ZENOH}:ro"],
+        "restart": "on-failure",
+    }
+    if depends:
+        svc["depends_on"] = {k: {"condition": v} for k, v in depends.items()}
+    return svc
+
+
+def compose(names: Sequence[str]) -> dict[str, Any]:
+    router_up = {"router": "service_healthy"}
+    services: dict[str, Any] = {
+        "router": {
+            **_base(),
+            "command": ["router", "--config", ROUTER],
+            "healthcheck": {
+                "test": [
+                    "CMD",
+                    "python",
+                    "-c",
+                    f"import socket; socket.create_connection(('127.0.0.1', {ROUTER_PORT}), 1)",
+                ],
+                "interval": "2s",
+                "timeout": "2s",
+                "retries": 15,
+            },
+        },
+        "world": {
+            **_base(router_up),
+            "command": [
+                "world",
+                "--config",
+                CONFIG,
+                "--starts",
+                STARTS,
+                "--bus",
+                CLIENT,
+                "--seed",
+                var("SEED"),
+                "--mocap",
+                var("MOCAP"),
+            ],
+        },
+    }
+    mocap = _base({"world": "service_started"})
+    del mocap["networks"]  # it lives in the world's network namespace instead
+    mocap.update(
+        {
+            "profiles": ["natnet"],
+            "network_mode": "service:world",
+            "command": [
+                "mocap",
+                "--config",
+                CONFIG,
+                "--bus",
+                CLIENT,
+                "--server",
+                "127.0.0.1",
+                "--interface",
+                "127.0.0.1",
+            ],
+        }
+    )
+    services["mocap"] = mocap
+    services["leader"] = {
+        **_base(router_up),
+        "command": ["leader", "--config", CONFIG, "--formation", var("FORMATION"), "--bus", CLIENT],
+    }
+    for name in names:
+        services[name] = {
+            **_base(router_up),
+            "command": ["agent", "--config", CONFIG, "--robot", name, "--bus", CLIENT],
+        }
+    recorder = _base(router_up)
+    recorder["volumes"] = [*recorder["volumes"], f"runs:{RUNS}"]
+    recorder.update(
+        {
+            "profiles": ["record"],
+            "restart": "no",
+            "command": [
+                "record",
+                "--config",
+                CONFIG,
+                "--bus",
+                CLIENT,
+                "--duration",
+                var("DURATION"),
+                "--out",
+                f"{RUNS}/{var('RUN_NAME')}",
+            ],
+        }
+    )
+    services["recorder"] = recorder
+    return {
+        "name": "swarm",
+        "services": services,
+        # internal: no route out of the project network; the swarm talks only to itself.
+        "networks": {"swarm": {"driver": "bridge", "internal": True}},
+        "volumes": {"runs": {}},
+    }
+
+
+class _Dumper(yaml.SafeDumper):
+    """Plain YAML: no &anchors for the dicts that services share."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
+HEADER = """\
+# The simulated swarm in containers, for {n} robots ({names}).
+# GENERATED by deploy/compose_gen.py: change the number of robots with
+#   python deploy/compose_gen.py --robots N
+# and the rest with variables in deploy/.env (see .env.example) or --env-file:
+#   FORMATION, DURATION, SEED, MOCAP (direct|natnet), RUN_NAME, SWARM_IMAGE.
+#   docker compose -f deploy/docker-compose.yml up --build
+#   docker compose -f deploy/docker-compose.yml --profile natnet up   # with MOCAP=natnet
+#   docker compose -f deploy/docker-compose.yml --profile record up --exit-code-from recorder
+# See deploy/README.md (this file was validated here, but never run under Docker here).
+"""
+
+
+def render(robots: int) -> dict[str, str]:
+    """Every generated file's text, by path relative to deploy/."""
+    data = swarm_file(robots)
+    names = [r["name"] for r in data["robots"]]
+    text = yaml.dump(compose(names), Dumper=_Dumper, sort_keys=False, width=100)
+    header = HEADER.format(n=robots, names=", ".join(names))
+    return {
+        "docker-compose.yml": header + text,
+        "compose/swarm.toml": "# GENERATED by deploy/compose_gen.py\n" + tomli_w.dumps(data),
+        "compose/starts.json": _starts_text(starts(names)),
+    }
+
+
+def _starts_text(poses: Mapping[str, list[float]]) -> str:
+    """One robot per line: easy to read and to edit by hand."""
+    rows = [f"  {json.dumps(name)}: {json.dumps(pose)}" for name, pose in poses.items()]
+    return "{\n" + ",\n".join(rows) + "\n}\n"
+
+
+def robots_from_env(path: Path) -> int | None:
+    """ROBOTS=N from an env file (`KEY=VALUE` lines, # comments), if set."""
+    for line in path.read_text().splitlines():
+        key, eq, value = line.partition("=")
+        if eq and key.strip() == "ROBOTS":
+            return int(value.split("#", 1)[0].strip())
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description="Generate the compose swarm for N robots.")
+    p.add_argument("--robots", type=int, help=f"number of robots (default {DEFAULT_ROBOTS})")
+    p.add_argument("--env-file", type=Path, help="read ROBOTS from this env file")
+    p.add_argument("--out", type=Path, default=HERE, help="deploy folder to write into")
+    p.add_argument("--check", action="store_true", help="exit 1 if the files differ")
+    args = p.parse_args(argv)
+    robots = args.robots
+    if robots is None and args.env_file is not None:
+        robots = robots_from_env(args.env_file)
+    if robots is None:
+        robots = DEFAULT_ROBOTS
+    if not 1 <= robots <= 64:
+        print("compose_gen: --robots must be within 1..64", file=sys.stderr)
+        return 2
+    stale = []
+    for rel, text in render(robots).items():
+        path = args.out / rel
+        if args.check:
+            if not path.exists() or path.read_text() != text:
+                stale.append(rel)
+            continue
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    if stale:
+        print(f"compose_gen: out of date for {robots} robots: {', '.join(stale)}", file=sys.stderr)
+        return 1
+    print(f"compose_gen: {'checked' if args.check else 'wrote'} {args.out} for {robots} robots")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
