@@ -8,10 +8,19 @@ Theory of operation.
   motor lag and saturation), so the covariance says how far the prediction can be trusted.
 - A measurement (x, y, yaw) corrects the state; the yaw innovation is wrapped to (-pi, pi].
   Before that it must pass two gates, either of which rejects it, counted by reason:
-  a physical one, "jump": it lies farther from the last accepted pose than the robot could
-  have moved at `max_speed_mps` / `max_turn_radps` since then, plus a noise margin;
-  and a statistical one, "gate": its Mahalanobis distance under the innovation covariance
-  exceeds the chi-square bound (3 degrees of freedom).
+  a physical one, "jump": it lies farther from the last accepted (filtered) pose than the
+  robot could have moved at `max_speed_mps` / `max_turn_radps` since then, plus a margin
+  that widens with the measurement noise; and a statistical one, "gate": its Mahalanobis
+  distance under the innovation covariance exceeds the chi-square bound (3 degrees of
+  freedom). Only the physical gate is independent of the model, so only it guards the
+  re-initialisations below.
+- Noise adaptation. The measurement noise actually present may exceed the configured one
+  (another mocap, worse calibration, injected noise); the chi-square gate would then throw
+  away good poses. The configured covariance is scaled by a factor (>= 1, <=
+  `max_noise_scale`^2) that follows the innovations: each physically plausible pose nudges
+  it up when its squared Mahalanobis distance (clipped at the gate) exceeds its expected 3,
+  and down when below, so it settles where the innovations are as large as predicted. It
+  never falls below 1: the configuration is a floor, never tightened.
 - Recovery. Rejections that agree with one another (each within the physical bound of the
   one before) form a candidate track; after `reset_after_rejections` of them the filter
   re-initialises on the latest ("reset"), so a robot that was carried elsewhere, or a filter
@@ -71,6 +80,8 @@ class FilterConfig:
     jump_margin_rad: float = 0.3
     gate_chi2: float = CHI2_3DOF_999
     reset_after_rejections: int = 10
+    max_noise_scale: float = 10.0  # at most this times the configured measurement std
+    noise_adapt_rate: float = 0.01  # per pose: ~100 poses to follow a change in noise
 
 
 def check_config(c: FilterConfig) -> list[str]:
@@ -93,6 +104,10 @@ def check_config(c: FilterConfig) -> list[str]:
         problems.append("history_s must be >= 0")
     if c.reset_after_rejections < 1:
         problems.append("reset_after_rejections must be >= 1")
+    if c.max_noise_scale < 1:
+        problems.append("max_noise_scale must be >= 1")
+    if not 0 <= c.noise_adapt_rate < 1:
+        problems.append("noise_adapt_rate must be in [0, 1)")
     return problems
 
 
@@ -113,6 +128,7 @@ class Estimate:
     std_theta: float
     age_s: float  # since the last accepted pose (inf when there has been none)
     status: Status
+    noise_scale: float = 1.0  # measurement std in use / configured std
 
     @property
     def usable(self) -> bool:
@@ -151,15 +167,17 @@ class _Segment:
     w: float
 
 
-def _within_reach(a: _Fix, b: _Fix, c: FilterConfig) -> tuple[bool, float]:
-    """Whether pose b could follow pose a physically; and the distance between them."""
+def _within_reach(a: _Fix, b: _Fix, c: FilterConfig, noise_scale: float) -> tuple[bool, float]:
+    """Whether pose b could follow pose a physically; and the distance between them.
+
+    The margins widen with the measurement noise in use (4 sigma of one measurement).
+    """
     dt = max(0.0, b.t - a.t)
     dist = math.hypot(b.x - a.x, b.y - a.y)
     turn = abs(wrap_angle(b.yaw - a.yaw))
-    ok = (
-        dist <= c.max_speed_mps * dt + c.jump_margin_m
-        and turn <= c.max_turn_radps * dt + c.jump_margin_rad
-    )
+    margin_m = c.jump_margin_m + 4.0 * noise_scale * c.measurement_std_m
+    margin_rad = c.jump_margin_rad + 4.0 * noise_scale * c.measurement_std_rad
+    ok = dist <= c.max_speed_mps * dt + margin_m and turn <= c.max_turn_radps * dt + margin_rad
     return ok, dist
 
 
@@ -191,9 +209,11 @@ class PoseFilter:
         if problems:
             raise ValueError("; ".join(problems))
         c = self.cfg
-        self._r = np.diag(
+        self._r0 = np.diag(
             [c.measurement_std_m**2, c.measurement_std_m**2, c.measurement_std_rad**2]
         )
+        self._scale2 = 1.0  # variance scale on _r0, adapted to the innovations
+        self._r = self._r0.copy()
         self._x: FloatArray | None = None  # posterior at the anchor time
         self._p = self._r.copy()
         self._t = 0.0  # anchor time
@@ -239,7 +259,7 @@ class PoseFilter:
             return UpdateResult(False, "stale")
 
         c = self.cfg
-        reachable, dist = _within_reach(self._fix, z, c)
+        reachable, dist = _within_reach(self._fix, z, c, math.sqrt(self._scale2))
         if t - self._fix.t > c.gap_limit_s and reachable:
             self._n["reinits"] += 1
             self._reinitialise(z)
@@ -252,6 +272,8 @@ class PoseFilter:
         s = prior_p + self._r
         s_inv = np.linalg.inv(s)
         d2 = float(nu @ s_inv @ nu)
+        if reachable:
+            self._adapt_noise(d2)
 
         if not reachable or d2 > c.gate_chi2:
             if self._note_rejection(z):
@@ -268,7 +290,9 @@ class PoseFilter:
         i_k = np.eye(3) - k
         post_p = i_k @ prior_p @ i_k.T + k @ self._r @ k.T  # Joseph form: stays symmetric PD
         self._move_anchor(t_eff, post_x, post_p)
-        self._fix = z
+        # The jump bound is measured from the filtered pose, which carries less noise than
+        # the raw one it came from.
+        self._fix = _Fix(t, float(post_x[0]), float(post_x[1]), float(post_x[2]))
         self._candidate, self._candidate_count = None, 0
         self._n["accepted"] += 1
         if late:
@@ -298,6 +322,7 @@ class PoseFilter:
             math.sqrt(max(0.0, float(p[2, 2]))),
             age,
             status,
+            math.sqrt(self._scale2),
         )
 
     @property
@@ -306,9 +331,16 @@ class PoseFilter:
 
     # ---- internals ----
 
+    def _adapt_noise(self, d2: float) -> None:
+        c = self.cfg
+        step = c.noise_adapt_rate * (min(d2, c.gate_chi2) / 3.0 - 1.0)
+        self._scale2 = min(max(self._scale2 * math.exp(step), 1.0), c.max_noise_scale**2)
+        self._r = self._r0 * self._scale2
+
     def _note_rejection(self, z: _Fix) -> bool:
         """Track consistent rejections; True when there are enough of them to reset."""
-        if self._candidate is not None and _within_reach(self._candidate, z, self.cfg)[0]:
+        scale = math.sqrt(self._scale2)
+        if self._candidate is not None and _within_reach(self._candidate, z, self.cfg, scale)[0]:
             self._candidate_count += 1
         else:
             self._candidate_count = 1

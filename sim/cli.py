@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -27,12 +28,20 @@ def world(
     ] = None,
     extra_noise: Annotated[float, typer.Option(help="Extra pose noise std (m).")] = 0.0,
     latency: Annotated[float, typer.Option(help="Extra pose latency (s).")] = 0.0,
+    natnet_version: Annotated[str, typer.Option(help="--mocap natnet: bitstream X.Y.")] = "3.0",
+    natnet_data_port: Annotated[
+        int, typer.Option(help="--mocap natnet: UDP port on 127.0.0.1 the frames go to.")
+    ] = 1511,
+    natnet_command_port: Annotated[
+        int, typer.Option(help="--mocap natnet: the emulated server's command port.")
+    ] = 1510,
     check: Annotated[bool, typer.Option(help="Validate the options and exit.")] = False,
 ) -> None:
     """Integrate every robot of the swarm file and publish poses and ground truth."""
     from sim.faults import PoseFaultSpec
-    from sim.world import World
-    from swarm.bus import open_bus
+    from sim.world import DirectPoses, PoseOutput, World
+    from swarm.bus import Bus, open_bus
+    from swarm.protocol import Keys
 
     try:
         cfg = load_config(config)
@@ -49,8 +58,19 @@ def world(
     except (ConfigError, ValueError, OSError, LookupError, TypeError) as exc:
         typer.echo(f"world: {exc}", err=True)
         raise typer.Exit(2) from None
-    if mocap != "direct":
-        typer.echo(f"world: --mocap {mocap!r} is not available (use direct)", err=True)
+    output_factory: Callable[[Bus, Keys], PoseOutput] = DirectPoses
+    if mocap == "natnet":
+        from sim.natnet_mocap import natnet_output_factory
+
+        try:
+            output_factory = natnet_output_factory(
+                cfg, natnet_version, natnet_data_port, natnet_command_port
+            )
+        except ValueError as exc:
+            typer.echo(f"world: {exc}", err=True)
+            raise typer.Exit(2) from None
+    elif mocap != "direct":
+        typer.echo(f"world: --mocap must be direct or natnet, not {mocap!r}", err=True)
         raise typer.Exit(2)
     if check:
         typer.echo(f"world: {len(cfg.robot_names)} robots, starts, faults and bus are valid")
@@ -59,7 +79,8 @@ def world(
     async def main(stop: asyncio.Event) -> None:
         b = await open_bus(profile)
         try:
-            await World(b, cfg, start_poses, seed, faults=faults).run(stop)
+            world = World(b, cfg, start_poses, seed, output_factory, faults=faults)
+            await world.run(stop)
         finally:
             await b.close()
 
@@ -81,6 +102,9 @@ def sim(
     mocap: Annotated[
         str, typer.Option(help="Poses: direct, or natnet through the bridge.")
     ] = "direct",
+    natnet_version: Annotated[
+        str, typer.Option(help="--mocap natnet: the bitstream version the world streams.")
+    ] = "3.0",
     live: Annotated[bool, typer.Option(help="Print a live status line.")] = True,
     frame_loss: Annotated[float, typer.Option(help="Fraction of mocap frames lost.")] = 0.0,
     blackout: Annotated[
@@ -125,6 +149,7 @@ def sim(
         steady_after_s=steady_after,
         driver=driver,
         mocap=mocap,
+        natnet_version=natnet_version,
         live=live,
         pose_faults=pose_faults,
         kills=kills,

@@ -80,6 +80,7 @@ class SimOptions:
     steady_after_s: float | None = None
     driver: str | None = None
     mocap: str = "direct"
+    natnet_version: str = "3.0"
     leader_args: list[str] = field(default_factory=list)
     world_args: list[str] = field(default_factory=list)
     agent_args: list[str] = field(default_factory=list)
@@ -139,6 +140,13 @@ def parse_partition(spec: str) -> tuple[str, float, float]:
 
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port: int = s.getsockname()[1]
         return port
@@ -414,6 +422,36 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
             *opts.world_args,
             *_pose_fault_args(opts.pose_faults),
         )
+        members = {"world", "leader", *robots}
+        if opts.mocap == "natnet":
+            data_port, command_port = free_udp_port(), free_udp_port()
+            world_argv += [
+                "--natnet-version",
+                opts.natnet_version,
+                "--natnet-data-port",
+                str(data_port),
+                "--natnet-command-port",
+                str(command_port),
+            ]
+            bridge = swarm_cmd(
+                "mocap",
+                "--config",
+                str(cfg_path),
+                "--bus",
+                bus_spec,
+                "--server",
+                "127.0.0.1",
+                "--data-port",
+                str(data_port),
+                "--command-port",
+                str(command_port),
+                "--natnet-version",
+                opts.natnet_version,
+            )
+            children.append(Child("mocap", bridge, logs, nice=CONTROL_NICE))
+            members.add("mocap")
+        elif opts.mocap != "direct":
+            raise SimError(f"--mocap must be direct or natnet, not {opts.mocap!r}")
         children.append(Child("world", world_argv, logs, nice=CONTROL_NICE))
         children.append(
             Child(
@@ -428,7 +466,6 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
             child = Child(r, argv, logs, nice=CONTROL_NICE)
             children.append(child)
             agents.append(child)
-        members = {"world", "leader", *robots}
 
         def ready() -> bool:
             dead = [c for c in children if not c.alive()]

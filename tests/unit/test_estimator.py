@@ -53,6 +53,8 @@ def simulate(
     corrupt: Callable[[float, tuple[float, float, float]], tuple[float, float, float]]
     | None = None,
     seed: int = 0,
+    noise_m: float = NOISE_M,
+    noise_rad: float = NOISE_RAD,
 ) -> Run:
     """Exact unicycle truth driven by the commands sent at each tick, noisy poses fed in."""
     rng = np.random.default_rng(seed)
@@ -67,9 +69,9 @@ def simulate(
             if drop(t):
                 continue
             z = (
-                x + rng.normal(0, NOISE_M),
-                y + rng.normal(0, NOISE_M),
-                wrap_angle(th + rng.normal(0, NOISE_RAD)),
+                x + rng.normal(0, noise_m),
+                y + rng.normal(0, noise_m),
+                wrap_angle(th + rng.normal(0, noise_rad)),
             )
             run.raw_errors.append(math.hypot(z[0] - x, z[1] - y))
             if corrupt is not None:
@@ -111,6 +113,28 @@ def test_estimate_beats_the_raw_noise() -> None:
         for e, (_, _, th) in zip(run.estimates, run.truth, strict=True)
     ]
     assert float(np.mean(headings[50:])) < NOISE_RAD
+
+
+@pytest.mark.parametrize("factor", [2.5, 5.0])
+def test_more_noise_than_configured_is_learnt_not_rejected(factor: float) -> None:
+    def wavy(t: float) -> tuple[float, float]:
+        return 0.1 + 0.05 * math.sin(0.7 * t), 0.2 + 0.5 * math.sin(0.3 * t)
+
+    f = PoseFilter()  # configured for 2 mm / 5 mrad
+    run = simulate(f, wavy, 20.0, noise_m=factor * NOISE_M, noise_rad=factor * NOISE_RAD)
+    s = f.stats
+    assert s.rejected_gate + s.rejected_jump < 0.03 * s.accepted
+    assert s.resets == 0
+    assert run.estimates[-1].noise_scale > 0.4 * factor
+    est = errors(run, since=2.0)
+    raw_rms = math.sqrt(float(np.mean(np.square(run.raw_errors))))
+    assert math.sqrt(float(np.mean(est**2))) < 0.7 * raw_rms
+
+
+def test_noise_scale_stays_near_one_when_the_configuration_is_right() -> None:
+    f = PoseFilter()
+    run = simulate(f, circle, 20.0)
+    assert max(e.noise_scale for e in run.estimates) < 1.3
 
 
 def test_prediction_through_a_one_second_gap_stays_on_the_circle() -> None:
