@@ -40,6 +40,7 @@ from tb3_driver.base import Driver
 STATUS_PERIOD_S = 0.5
 # A configured robot never seen alive this long after start counts as gone (for failover).
 MEMBERSHIP_GRACE_S = 5.0
+LEADER_STOP_S = 2.0  # a silent leader's reference slows to rest over this long
 M = TypeVar("M", bound=Message)
 
 
@@ -222,9 +223,14 @@ class AgentRuntime:
         horizon = self.cfg.timeouts.leader_extrapolate_s
         if age <= horizon:
             return Neighbour(np.array(m.xi), np.array(m.xi_rate), age, np.array(m.xi_accel))
-        # Silent leader: extrapolate to the horizon, then hold there.
-        held = np.array(m.xi) + np.array(m.xi_rate) * horizon
-        return Neighbour(held, np.zeros(4), 0.0, np.zeros(4))
+        # Silent leader: past the horizon its rate ramps down to zero over LEADER_STOP_S, so a
+        # moving formation comes to rest smoothly and holds its shape where it stopped.
+        rate = np.array(m.xi_rate)
+        late = min(age - horizon, LEADER_STOP_S)
+        travelled = horizon + late - late**2 / (2 * LEADER_STOP_S)
+        fade = 1.0 - late / LEADER_STOP_S
+        decel = -rate / LEADER_STOP_S if fade > 0 else np.zeros(4)
+        return Neighbour(np.array(m.xi) + rate * travelled, rate * fade, 0.0, decel)
 
     def _stop(self, mode: str) -> None:
         self.mode = mode

@@ -169,7 +169,8 @@ class SafetyResult:
 #
 # Written by hand: the problem has two variables and some twenty half-planes, small enough
 # to solve exactly by enumerating candidate points in vectorised numpy, in tens of
-# microseconds and without pulling scipy (about 40 MB resident) into the agent process.
+# microseconds, and without pulling scipy into the agent process (importing scipy.optimize
+# adds about 45 MB of peak RSS, measured with numpy 2.4 on x86_64).
 
 
 def project(z0: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray | None:

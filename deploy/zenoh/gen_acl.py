@@ -49,7 +49,17 @@ OBSERVER = "observer"
 
 # Zenoh 1.x access-control message kinds, grouped by what a member does with them.
 READ_INGRESS = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
-DELIVER_EGRESS = ["put", "delete", "liveliness_token", "reply"]
+# Egress declare_subscriber too: a client publisher sends a sample only to where the router
+# has told it a subscriber is (Zenoh 1.x write-side filtering); denying those declarations
+# makes delivery depend on who declared first.
+DELIVER_EGRESS = [
+    "put",
+    "delete",
+    "liveliness_token",
+    "reply",
+    "declare_subscriber",
+    "declare_liveliness_subscriber",
+]
 PUBLISH_INGRESS = ["put", "delete"]
 TOKEN_INGRESS = ["liveliness_token"]
 

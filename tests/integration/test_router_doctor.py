@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import socket
 import subprocess
 import sys
@@ -44,6 +45,12 @@ def app() -> typer.Typer:
     doctor.register(a)
     a.command("noop")(lambda: None)
     return a
+
+
+def offset_ms(line: str) -> float:
+    found = re.search(r"([+-]\d+\.\d) ms", line)
+    assert found, line
+    return float(found.group(1))
 
 
 def line_of(output: str, name: str) -> list[str]:
@@ -141,8 +148,8 @@ def test_clock_offset_from_the_members_status(router: int, tmp_path: Path) -> No
     assert len(lines) == 2, res.output  # its own status is not an "other member"
     leader, tb3_2 = lines
     assert leader.startswith("WARN") and "leader" in leader
-    ms = float(leader.split("is ")[1].split(" ms")[0])
+    ms = offset_ms(leader)
     assert 480 <= ms <= 600, leader  # 500 ms plus at most the latency of this machine
     assert tb3_2.startswith("OK") and "tb3_2" in tb3_2
-    assert abs(float(tb3_2.split("is ")[1].split(" ms")[0])) < 50
+    assert abs(offset_ms(tb3_2)) < 50
     assert res.exit_code == 0, res.output  # an offset warns: control does not depend on it

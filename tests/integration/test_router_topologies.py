@@ -24,7 +24,7 @@ from typing import Any
 
 import pytest
 
-from swarm.bus import BusProfile, open_bus
+from swarm.bus import Bus, BusProfile, open_bus
 
 zenoh = pytest.importorskip("zenoh")
 
@@ -107,29 +107,37 @@ async def crosses(a: BusProfile, b: BusProfile, key: str = "swarm/lab/state/tb3_
     and a liveliness token declared on one side is seen on the other; both ways."""
     bus_a, bus_b = await open_bus(a), await open_bus(b)
     try:
-        for src, dst, payload in ((bus_a, bus_b, b"a->b"), (bus_b, bus_a, b"b->a")):
-            got: list[tuple[str, bytes]] = []
-            alive: set[str] = set()
-            sub = dst.subscribe("swarm/lab/**", lambda k, p, got=got: got.append((k, p)))
-            watch = dst.watch_liveliness(
-                "swarm/lab/alive/*", lambda k, up, alive=alive: alive.add(k) if up else None
-            )
-            token = src.declare_token(f"swarm/lab/alive/{payload.decode()}")
-            deadline = time.monotonic() + 15
-            # Routes propagate asynchronously: publish until the sample arrives.
-            while (key, payload) not in got:
-                assert time.monotonic() < deadline, f"{payload!r} never crossed: {got[:3]}"
-                src.put(key, payload)
-                await asyncio.sleep(0.05)
-            while f"swarm/lab/alive/{payload.decode()}" not in alive:
-                assert time.monotonic() < deadline, f"token {payload!r} never crossed"
-                await asyncio.sleep(0.02)
-            sub.close()
-            watch.close()
-            token.close()
+        await one_way(bus_a, bus_b, key, "from_a")
+        await one_way(bus_b, bus_a, key, "from_b")
     finally:
         await bus_a.close()
         await bus_b.close()
+
+
+async def one_way(src: Bus, dst: Bus, key: str, name: str) -> None:
+    got: list[tuple[str, bytes]] = []
+    alive: set[str] = set()
+
+    def on_alive(k: str, up: bool) -> None:
+        if up:
+            alive.add(k)
+
+    sub = dst.subscribe("swarm/lab/**", lambda k, p: got.append((k, p)))
+    watch = dst.watch_liveliness("swarm/lab/alive/*", on_alive)
+    token = src.declare_token(f"swarm/lab/alive/{name}")
+    payload = name.encode()
+    deadline = time.monotonic() + 15
+    # Routes propagate asynchronously: publish until the sample arrives.
+    while (key, payload) not in got:
+        assert time.monotonic() < deadline, f"{name} never crossed: {got[:3]}"
+        src.put(key, payload)
+        await asyncio.sleep(0.05)
+    while f"swarm/lab/alive/{name}" not in alive:
+        assert time.monotonic() < deadline, f"token {name} never crossed"
+        await asyncio.sleep(0.02)
+    sub.close()
+    watch.close()
+    token.close()
 
 
 def test_two_routers_linked_with_connect(routers: Routers) -> None:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -310,6 +312,14 @@ def test_coincident_robots_push_apart_and_say_so() -> None:
     gap = 2 * P.look_ahead_m
     r = safe_command((0.0, 0.0, 0.0), (0.0, 0.0), [Other("b", gap, 0.0, math.pi)], P)
     assert r.relaxed and r.v < 0
+
+
+def test_the_filters_do_not_pull_scipy_into_the_agent() -> None:
+    code = (
+        "import sys, agent.safety, agent.estimator; "
+        "sys.exit(1 if any(m.split('.')[0] == 'scipy' for m in sys.modules) else 0)"
+    )
+    assert subprocess.run([sys.executable, "-c", code], check=False, timeout=60).returncode == 0
 
 
 def test_params_are_checked() -> None:
