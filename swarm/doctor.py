@@ -343,8 +343,8 @@ def check_firmware(
             name,
             "SKIP",
             f"not read: {why_not}",
-            f"`swarm drive --driver serial --port {port} --duration 0.5` connects and refuses "
-            "an unsupported firmware, naming its version",
+            f"`swarm drive --driver serial --port {port} --duration 0` prints the model and "
+            "firmware version, or refuses an unsupported one and names it",
         )
     try:
         info = probe(options)

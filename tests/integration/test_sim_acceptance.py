@@ -2,65 +2,17 @@
 
 from __future__ import annotations
 
-import csv
-import json
 import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 import pytest
+from simrun import assert_contract, run_sim
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
-
-
-def run_sim(out: Path, *args: str, timeout: float = 240) -> dict[str, Any]:
-    res = subprocess.run(
-        [sys.executable, "-m", "swarm", "sim", "--out", str(out), "--no-live", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        check=False,
-    )
-    assert res.returncode == 0, res.stderr[-3000:]
-    metrics: dict[str, Any] = json.loads((out / "metrics.json").read_text())
-    return metrics
-
-
-def assert_contract(m: dict[str, Any], out: Path, robots: int) -> None:
-    assert m["schema"] == 1 and m["robots"] == robots
-    for key in ("formation", "duration_s", "control_rate_hz", "per_robot", "summary", "loop"):
-        assert key in m
-    for p in m["per_robot"].values():
-        assert set(p) >= {
-            "rms_error_m",
-            "max_error_m",
-            "final_error_m",
-            "settle_time_s",
-            "steady_max_error_m",
-        }
-    assert set(m["summary"]) >= {
-        "rms_error_m",
-        "steady_max_error_m",
-        "settle_time_s",
-        "min_separation_m",
-        "collisions",
-    }
-    assert set(m["loop"]) >= {
-        "ticks",
-        "period_p50_ms",
-        "period_p99_ms",
-        "tick_compute_p99_ms",
-        "deadline_misses",
-    }
-    with (out / "trace.csv").open() as f:
-        header = next(csv.reader(f))
-    assert header[0] == "t" and "tb3_1_error" in header and "tb3_1_target_x" in header
-    assert (out / "paths.png").stat().st_size > 10_000
-    assert (out / "errors.png").stat().st_size > 10_000
 
 
 def test_static_circle_settles(tmp_path: Path) -> None:

@@ -1,0 +1,56 @@
+"""Fault injection through `swarm sim`: lost agents and leaders, hostile payloads."""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from simrun import run_sim
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+
+def read_trace(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    data = np.array(rows[1:], dtype=float)
+    return data[:, 0], {h: data[:, i] for i, h in enumerate(rows[0])}
+
+
+def test_killing_the_informed_agent_fails_over(tmp_path: Path) -> None:
+    # tb3_1 is the only informed robot of the default ring; its neighbours take over.
+    m = run_sim(
+        tmp_path, "--formation", "rotating-circle", "--duration", "30", "--kill", "tb3_1@12"
+    )
+    faults = m["faults"]
+    assert faults["events"][0]["target"] == "tb3_1"
+    assert faults["survivors"] == ["tb3_2", "tb3_3", "tb3_4"]
+    assert faults["survivors_max_error_5s_after_m"] <= 0.05
+    assert faults["recovery_time_s"] is not None and faults["recovery_time_s"] <= 5.0
+
+
+def test_killing_the_leader_holds_the_shape_and_stops_smoothly(tmp_path: Path) -> None:
+    m = run_sim(
+        tmp_path, "--formation", "rotating-circle", "--duration", "25", "--kill", "leader@12"
+    )
+    t_kill = m["faults"]["events"][0]["t"]
+    t, c = read_trace(tmp_path / "trace.csv")
+    robots = [f"tb3_{i}" for i in range(1, 5)]
+    speeds = np.abs(np.stack([c[f"{r}_applied_v"] for r in robots], axis=1)).max(axis=1)
+    # Moving before the kill; at rest within extrapolation (0.5 s) + slow-down (2 s) + 1 s.
+    assert speeds[(t > t_kill - 2) & (t < t_kill)].min() > 0.05
+    assert speeds[t > t_kill + 3.5].max() < 1e-3
+    # No jerk: the commanded speed never drops faster than the agents' accel limit allows.
+    # (Over 0.1 s windows: the trace samples the 50 Hz commands at 100 Hz.)
+    grid = np.arange(t_kill, t[-1], 0.1)
+    v = np.stack([np.interp(grid, t, c[f"{r}_v"]) for r in robots], axis=1)
+    assert np.abs(np.diff(v, axis=0)).max() <= 1.0 * 0.1 + 0.02
+    final = np.array([[c[f"{r}_x"][-1], c[f"{r}_y"][-1]] for r in robots])
+    side, diagonal = 0.5 * math.sqrt(2), 1.0
+    for i, j in itertools.combinations(range(4), 2):
+        expected = diagonal if abs(i - j) == 2 else side
+        assert np.linalg.norm(final[i] - final[j]) == pytest.approx(expected, abs=0.02)
