@@ -10,15 +10,18 @@ needed for control (message stamps are wall-clock, for logs and metrics).
 from __future__ import annotations
 
 import asyncio
+import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TypeVar
 
 import numpy as np
 
 from agent.consensus import Neighbour, consensus_step
+from agent.estimator import FilterConfig, PoseFilter
 from agent.formation import frame_for, target
 from agent.membership import informed_set
+from agent.safety import MotionTracker, Other, SafetyParams, check_params, safe_command
 from agent.tracking import MoveToPoseGains, TrackerState, TrackGains, limit, move_to_pose, track
 from swarm.bus import Bus
 from swarm.config import SwarmConfig
@@ -56,7 +59,9 @@ class Counters:
     stale: int = 0
     spoofed: int = 0
     failovers: int = 0
-    by_key: dict[str, int] = field(default_factory=dict)
+    safety_modified: int = 0
+    safety_escapes: int = 0
+    safety_relaxed: int = 0
 
 
 class AgentRuntime:
@@ -77,6 +82,26 @@ class AgentRuntime:
         c = config.control
         self.track_gains = TrackGains(**c.trajectory.model_dump())
         self.mtp_gains = MoveToPoseGains(**c.move_to_pose.model_dump())
+
+        est = config.estimator.model_dump(exclude={"max_latency_s"})
+        self.pose_filter = PoseFilter(FilterConfig(gap_limit_s=config.timeouts.pose_s, **est))
+        sf = config.safety
+        self.safety = SafetyParams(
+            limits=self.limits,
+            look_ahead_m=sf.look_ahead_m,
+            min_distance_m=sf.min_distance_m,
+            gamma=sf.gamma,
+            sensing_range_m=sf.sensing_range_m,
+            deadlock_ratio=sf.deadlock_ratio,
+            escape_angle_rad=math.radians(sf.escape_angle_deg),
+        )
+        problems = check_params(self.safety) if sf.enabled else []
+        if problems:
+            raise ValueError(f"agent {robot}: " + "; ".join(problems))
+        self.others: dict[str, Received] = {}
+        self.motion = MotionTracker(sf.look_ahead_m, sf.velocity_window_s)
+        self.min_distance = -1.0
+        self.stop_reason = ""
 
         self.pose: Received | None = None
         self.leader: Received | None = None
@@ -109,7 +134,6 @@ class AgentRuntime:
             return decode(payload, kind)
         except ProtocolError:
             self.counters.rejected += 1
-            self.counters.by_key[key] = self.counters.by_key.get(key, 0) + 1
             return None
 
     def _is_replay(self, old: Received, seq: int, timeout_s: float) -> bool:
@@ -121,19 +145,29 @@ class AgentRuntime:
         return bool(seq <= old_seq and self._now() - old.at < timeout_s)
 
     def on_pose(self, key: str, payload: bytes) -> None:
+        """Every robot's pose: our own feeds the filter, the others the safety filter."""
         msg = self._decode(key, payload, Pose)
         if msg is None:
             return
-        if msg.robot != self.robot:
+        who = self.keys.last_chunk(key)
+        if msg.robot != who or who not in self.cfg.robot_names:
             self.counters.spoofed += 1
             return
         if not msg.valid:
             return
-        old = self.pose
+        now = self._now()
+        old = self.pose if who == self.robot else self.others.get(who)
         if old is not None and isinstance(old.message, Pose) and 0 < msg.frame <= old.message.frame:
             self.counters.stale += 1
             return
-        self.pose = Received(msg, self._now())
+        if who != self.robot:
+            self.others[who] = Received(msg, now)
+            self.motion.observe(who, msg.x, msg.y, msg.yaw, now)
+            return
+        self.pose = Received(msg, now)
+        # The pose was taken `latency` ago (source stamp, bounded: clocks may differ).
+        latency = min(max(time.time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
+        self.pose_filter.update(msg.x, msg.y, msg.yaw, now - latency)
 
     def on_state(self, key: str, payload: bytes) -> None:
         msg = self._decode(key, payload, AgentState)
@@ -232,22 +266,44 @@ class AgentRuntime:
         decel = -rate / LEADER_STOP_S if fade > 0 else np.zeros(4)
         return Neighbour(np.array(m.xi) + rate * travelled, rate * fade, 0.0, decel)
 
-    def _stop(self, mode: str) -> None:
+    def _stop(self, mode: str, now: float, reason: str = "") -> None:
         self.mode = mode
+        self.stop_reason = reason
         self.command = (0.0, 0.0)
         self.driver.send(0.0, 0.0)
+        self.pose_filter.command(0.0, 0.0, now)
+
+    def _others(self, now: float) -> list[Other]:
+        out = []
+        for who, rec in list(self.others.items()):
+            age = now - rec.at
+            if age > self.cfg.safety.obstacle_memory_s:
+                del self.others[who]
+                self.motion.forget(who)
+                continue
+            m = rec.message
+            assert isinstance(m, Pose)
+            # A live agent with a fresh pose avoids us too: it takes half of each barrier.
+            cooperative = who in self.alive and age <= self.cfg.timeouts.pose_s
+            velocity = None if cooperative else self.motion.velocity(who, now)
+            out.append(Other(who, m.x, m.y, m.yaw, velocity, cooperative))
+        return out
 
     def tick(self, now: float) -> None:
-        pose_rec = self.pose
-        if pose_rec is None or now - pose_rec.at > self.cfg.timeouts.pose_s:
-            self._stop("no-pose")
+        estimate = self.pose_filter.estimate(now)
+        self.estimate = estimate
+        if not estimate.usable:
+            why = (
+                "no pose yet"
+                if self.pose is None
+                else f"no accepted pose for {estimate.age_s:.2f} s"
+            )
+            self._stop("no-pose", now, why)
             self._publish(now)
             return
-        pm = pose_rec.message
-        assert isinstance(pm, Pose)
-        pose = np.array([pm.x, pm.y, pm.yaw])
+        pose = estimate.pose()
         if self.offset is None:
-            self._stop("no-formation")
+            self._stop("no-formation", now, "no formation template from the leader yet")
             self._publish(now)
             return
         if self.xi is None:
@@ -293,9 +349,19 @@ class AgentRuntime:
             lim.max_linear_accel_mps2,
             lim.max_angular_accel_radps2,
         )
+        if self.cfg.safety.enabled:
+            # After the limiter, so acceleration limiting can never undo a barrier.
+            safe = safe_command(pose, (v, w), self._others(now), self.safety)
+            v, w = safe.v, safe.w
+            self.min_distance = safe.min_distance_m if math.isfinite(safe.min_distance_m) else -1
+            self.counters.safety_modified += safe.modified
+            self.counters.safety_escapes += safe.escaping
+            self.counters.safety_relaxed += safe.relaxed
         self.command = (v, w)
         self.mode = "informed" if leader is not None else ("consensus" if neighbours else "alone")
+        self.stop_reason = ""
         self.driver.send(v, w)
+        self.pose_filter.command(v, w, now)
         self._publish(now)
 
     # ---- outputs ----
@@ -303,10 +369,9 @@ class AgentRuntime:
     def _publish(self, now: float) -> None:
         self.seq += 1
         pose = (0.0, 0.0, 0.0)
-        if self.pose is not None:
-            pm = self.pose.message
-            assert isinstance(pm, Pose)
-            pose = (pm.x, pm.y, pm.yaw)
+        est = getattr(self, "estimate", None)
+        if est is not None and math.isfinite(est.x):
+            pose = (est.x, est.y, est.theta)
         if self.xi is not None:
             state = AgentState(
                 robot=self.robot,
@@ -328,6 +393,8 @@ class AgentRuntime:
 
     def status_fields(self, now: float) -> dict[str, float | int | bool | str]:
         pose_age = -1.0 if self.pose is None else (now - self.pose.at) * 1e3
+        est = self.pose_filter.estimate(now)
+        stats = self.pose_filter.stats
         fields: dict[str, float | int | bool | str] = {
             "mode": self.mode,
             "informed": self.informed,
@@ -339,6 +406,18 @@ class AgentRuntime:
             "stale": self.counters.stale,
             "spoofed": self.counters.spoofed,
             "failovers": self.counters.failovers,
+            "stop_reason": self.stop_reason,
+            "pose_status": est.status,
+            "pose_std_mm": est.std_xy * 1e3 if math.isfinite(est.std_xy) else -1.0,
+            "pose_noise_scale": est.noise_scale,
+            "pose_rejected_jump": stats.rejected_jump,
+            "pose_rejected_gate": stats.rejected_gate,
+            "pose_resets": stats.resets,
+            "pose_reinits": stats.reinits,
+            "safety_min_distance_m": self.min_distance,
+            "safety_modified": self.counters.safety_modified,
+            "safety_escapes": self.counters.safety_escapes,
+            "safety_relaxed": self.counters.safety_relaxed,
             "v": self.command[0],
             "w": self.command[1],
             **self.ticker.stats.as_fields(),
@@ -359,7 +438,8 @@ class AgentRuntime:
         self._started_at = self._now()
         k = self.keys
         subs = [
-            self.bus.subscribe(k.pose(self.robot), self.on_pose),
+            # Every robot's pose: ours for control, the others' for collision avoidance.
+            self.bus.subscribe(k.pose("*"), self.on_pose),
             self.bus.subscribe(k.leader_formation, self.on_formation),
             self.bus.watch_liveliness(k.alive("*"), self.on_alive),
         ]

@@ -142,6 +142,51 @@ class TimeoutsSection(_Section):
     watchdog_s: Positive = 0.3
 
 
+NonNegative = Annotated[float, Field(ge=0)]
+
+
+class EstimatorSection(_Section):
+    """The agent's pose filter (agent/estimator.py); its gap limit is `timeouts.pose_s`."""
+
+    tracking_age_s: Positive = 0.1
+    history_s: NonNegative = 0.25
+    max_latency_s: NonNegative = 0.1
+    measurement_std_m: Positive = 0.002
+    measurement_std_rad: Positive = 0.005
+    speed_noise_mps: NonNegative = 0.01
+    speed_noise_ratio: NonNegative = 0.2
+    turn_noise_radps: NonNegative = 0.05
+    turn_noise_ratio: NonNegative = 0.2
+    max_speed_mps: Positive = 0.3
+    max_turn_radps: Positive = 4.0
+    jump_margin_m: NonNegative = 0.03
+    jump_margin_rad: NonNegative = 0.3
+    gate_chi2: Positive = 16.27
+    reset_after_rejections: Annotated[int, Field(ge=1)] = 10
+    max_noise_scale: Annotated[float, Field(ge=1)] = 10.0
+    noise_adapt_rate: Annotated[float, Field(ge=0, lt=1)] = 0.01
+
+
+class SafetySection(_Section):
+    """Collision avoidance with control barrier functions (agent/safety.py)."""
+
+    enabled: bool = True
+    look_ahead_m: Positive = 0.05
+    min_distance_m: Positive = 0.22
+    gamma: Positive = 2.0
+    sensing_range_m: Positive = 1.0
+    deadlock_ratio: Annotated[float, Field(gt=0, lt=1)] = 0.5
+    escape_angle_deg: Annotated[float, Field(gt=0, lt=180)] = 80.0
+    obstacle_memory_s: Positive = 5.0
+    velocity_window_s: Positive = 0.1
+
+    @model_validator(mode="after")
+    def _range(self) -> SafetySection:
+        if self.sensing_range_m <= self.min_distance_m + 2 * self.look_ahead_m:
+            raise ValueError("sensing_range_m must exceed min_distance_m + 2 * look_ahead_m")
+        return self
+
+
 class LeaderSection(_Section):
     rate_hz: Annotated[float, Field(ge=20, le=200)] = 20.0
 
@@ -161,6 +206,8 @@ class SwarmConfig(_Section):
     control: ControlSection = ControlSection()
     limits: LimitsSection = LimitsSection()
     timeouts: TimeoutsSection = TimeoutsSection()
+    estimator: EstimatorSection = EstimatorSection()
+    safety: SafetySection = SafetySection()
     leader: LeaderSection = LeaderSection()
     world: WorldSection = WorldSection()
 
@@ -180,6 +227,8 @@ class SwarmConfig(_Section):
                     raise ValueError(f"graph.edges: robot {who!r} is not in [[robots]]")
             if a == b:
                 raise ValueError(f"graph.edges: self-loop on {a!r}")
+        if self.estimator.tracking_age_s > self.timeouts.pose_s:
+            raise ValueError("estimator.tracking_age_s must not exceed timeouts.pose_s")
         cut_off = [names[i] for i in self.unreachable_indices()]
         if cut_off:
             raise ValueError(

@@ -541,9 +541,10 @@ def clock_checks(bus_spec: str, swarm: str, window_s: float, exclude: str | None
     from swarm.bus import BusProfile
 
     # Fail fast instead of waiting forever when the file says "retry until connected".
+    base = BusProfile.parse(bus_spec)
     profile = replace(
-        BusProfile.parse(bus_spec),
-        extra={"connect/timeout_ms": "3000", "connect/exit_on_failure": "true"},
+        base,
+        extra={**base.extra, "connect/timeout_ms": "3000", "connect/exit_on_failure": "true"},
     )
     try:
         delays = asyncio.run(_listen_status(profile, swarm, window_s))
@@ -622,7 +623,19 @@ def run_checks(opts: DoctorOptions) -> list[Check]:
         checks.append(drv)
         port = serial_port(me.driver, me.driver_options)
         if port is not None:
-            found = port_checks(port, _account(opts.user))
+            try:
+                who = _account(opts.user)
+            except KeyError:
+                found = [
+                    Check(
+                        "serial permission",
+                        "FAIL",
+                        f"no account named {opts.user!r} on this machine",
+                        "pass the service's user (deploy/systemd: swarm) to --user",
+                    )
+                ]
+            else:
+                found = port_checks(port, who)
             checks += found
             if all(c.status == "OK" for c in found) and drv.status == "OK":
                 checks.append(firmware_check(me.driver, port, me.driver_options))

@@ -97,6 +97,9 @@ def test_permission_for_another_account(tmp_path: Path) -> None:
     port.chmod(0o666)
     opened = run("--config", cfg, "--robot", "tb3_1", "--user", "nobody")
     assert line_of(opened.output, "serial permission").startswith("OK")
+    ghost = run("--config", cfg, "--robot", "tb3_1", "--user", "no-such-user-here")
+    assert ghost.exit_code == 1
+    assert "no account named 'no-such-user-here'" in line_of(ghost.output, "serial permission")
 
 
 def test_invalid_swarm_file(tmp_path: Path) -> None:
