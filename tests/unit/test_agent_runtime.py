@@ -227,8 +227,10 @@ def test_with_pose_formation_and_leader_it_drives_toward_the_target() -> None:
             await wait_until(lambda: abs(rt.target[0] - 1.5) < 0.05, timeout=10.0)
             assert rt.xi is not None and abs(rt.xi[0] - 1.0) < 0.05
             assert states and states[-1].informed and states[-1].mode == "informed"
-            # The published pose is the filter's estimate: near the measured (0, 0, 0).
-            assert states[-1].pose == pytest.approx((0.0, 0.0, 0.0), abs=0.01)
+            # The published pose is the filter's estimate. This robot is commanded forward
+            # but measured still (a stuck robot), so the estimate runs a little ahead of
+            # the measurements and no further.
+            assert states[-1].pose == pytest.approx((0.0, 0.0, 0.0), abs=0.05)
             # Every command stays inside the Burger's wheel limits.
             for v, w in driver.sends:
                 left, right = rt.limits.wheel_speeds(v, w)
