@@ -96,6 +96,29 @@ def build_trace(
     )
 
 
+def path_deviation(
+    trace: Trace, windows: Sequence[tuple[float, float]], margin_s: float = 3.0
+) -> float | None:
+    """Largest distance, inside the windows, from a robot to its own target path.
+
+    Unlike J_i, this does not count being behind or ahead along the path (a robot that stops
+    on its path during a mocap blackout has not left it); the path is the target's trace
+    from `margin_s` before the window to `margin_s` after it.
+    """
+    worst: float | None = None
+    for a, b in windows:
+        inside = (trace.t >= a) & (trace.t < b)
+        near = (trace.t >= a - margin_s) & (trace.t <= b + margin_s)
+        if not inside.any():
+            continue
+        for i in range(len(trace.robots)):
+            robot = trace.poses[inside, i, :2]
+            path = trace.targets[near, i]
+            d = np.linalg.norm(robot[:, None, :] - path[None, :, :], axis=2).min(axis=1)
+            worst = max(worst or 0.0, float(d.max()))
+    return worst
+
+
 def settle_time(t: FloatArray, e: FloatArray, tol: float = SETTLE_TOLERANCE_M) -> float | None:
     """First time after which e stays <= tol until the end; None if it never does."""
     if len(e) == 0 or e[-1] > tol:

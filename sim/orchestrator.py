@@ -37,6 +37,7 @@ from sim.metrics import (
     LeaderSample,
     aggregate_loops,
     build_trace,
+    path_deviation,
     settle_time,
     summarize,
     targets_for,
@@ -546,7 +547,7 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
             "mocap": opts.mocap,
             "driver": cfg.robots[0].driver,
             "notes": plan.get("notes", []),
-            "faults": _fault_report(opts, recorder, trace, t0, events),
+            "faults": _fault_report(opts, recorder, trace, t0, events, steady_after),
         },
     )
     write_metrics(out / "metrics.json", metrics)
@@ -580,7 +581,12 @@ async def _start_emulated_opencrs(
 
 
 def _fault_report(
-    opts: SimOptions, rec: Recorder, trace: Any, t0: float, events: list[dict[str, Any]]
+    opts: SimOptions,
+    rec: Recorder,
+    trace: Any,
+    t0: float,
+    events: list[dict[str, Any]],
+    steady_after_s: float,
 ) -> dict[str, Any]:
     """What was injected, and the worst error while the motion capture was blacked out."""
     report: dict[str, Any] = {"events": events}
@@ -606,14 +612,20 @@ def _fault_report(
         offset = float(world["fault_clock_epoch"]) - t0
         end = float(trace.t[-1]) if len(trace.t) else 0.0
         windows = [(a + offset, b + offset) for a, b in PoseFaults(spec).blackouts(end - offset)]
+        steady = [(a, b) for a, b in windows if a >= steady_after_s]
         inside = np.zeros(len(trace.t), dtype=bool)
-        for a, b in windows:
+        for a, b in steady:
             inside |= (trace.t >= a) & (trace.t < b)
         report["blackouts_s"] = [[round(a, 3), round(b, 3)] for a, b in windows]
         report["blackout_max_error_m"] = (
             round(float(trace.errors[inside].max()), 4) if inside.any() else None
         )
+        report["blackout_max_path_deviation_m"] = _round(path_deviation(trace, steady))
     return report
+
+
+def _round(x: float | None) -> float | None:
+    return None if x is None else round(x, 4)
 
 
 def _port_open(port: int) -> bool:

@@ -35,9 +35,18 @@ class BusProfile:
 
     @classmethod
     def lan_peer(cls, interface: str, listen: tuple[str, ...] = ()) -> BusProfile:
-        """A peer that finds the others by multicast scouting on one named interface."""
+        """A peer that finds the others by multicast scouting on one named interface.
+
+        Gossip scouting is off: with it on (eclipse-zenoh 1.10), cutting one peer's link
+        stalled delivery between the surviving peers for up to 10 s in the multi-host
+        tests; multicast alone rebuilds the mesh.
+        """
         return cls(
-            mode="peer", listen=listen, multicast_scouting=True, scouting_interface=interface
+            mode="peer",
+            listen=listen,
+            multicast_scouting=True,
+            scouting_interface=interface,
+            extra={"scouting/gossip/enabled": "false"},
         )
 
     @classmethod

@@ -23,6 +23,7 @@ from swarm.bus._base import Handler, LivelinessHandler
 from swarm.bus._profiles import BusProfile
 
 log = logging.getLogger(__name__)
+INBOX_LIMIT = 100_000
 
 
 def _config(profile: BusProfile) -> zenoh.Config:
@@ -41,12 +42,18 @@ class _Inbox:
 
     def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
-        self._queue: deque[tuple[Callable[..., None], tuple[Any, ...]]] = deque()
+        # Bounded: a flood cannot grow memory without end; the oldest samples go first.
+        self._queue: deque[tuple[Callable[..., None], tuple[Any, ...]]] = deque(
+            maxlen=INBOX_LIMIT
+        )
+        self.overflowed = 0
         self._lock = threading.Lock()
         self._wake_pending = False
         self.handler_errors = 0
 
     def push(self, fn: Callable[..., None], *args: Any) -> None:
+        if len(self._queue) == INBOX_LIMIT:
+            self.overflowed += 1
         self._queue.append((fn, args))
         with self._lock:
             if self._wake_pending:

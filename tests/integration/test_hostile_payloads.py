@@ -1,0 +1,149 @@
+"""10 000 random payloads on every key an agent subscribes to, in a running swarm."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import msgpack
+import pytest
+import tomli_w
+
+from swarm.bus import BusProfile, open_bus
+from swarm.config import default_config
+from swarm.protocol import AgentState, Keys, ProtocolError, Status, decode
+
+pytestmark = pytest.mark.integration
+PER_KEY = 10_000
+
+
+def hostile(rng: random.Random, kind: str) -> bytes:
+    """Garbage of three sorts: raw bytes, msgpack of the wrong shape, near-miss messages."""
+    pick = rng.randrange(3)
+    if pick == 0:
+        return rng.randbytes(rng.randrange(0, 300))
+    if pick == 1:
+        junk = rng.choice([[1, 2, 3], "text", 3.5, None, {"a": 1}, {"schema": 1}])
+        packed: bytes = msgpack.packb(junk)
+        return packed
+    # Right schema and type, but a poisoned field: never a valid message.
+    bad = rng.choice([math.nan, math.inf, "1.0", True, None, [1, 2]])
+    packed = msgpack.packb(
+        {
+            "schema": 1,
+            "type": kind,
+            "robot": "tb3_1",
+            "seq": 1,
+            "stamp": 1.0,
+            "x": bad,
+            "xi": bad,
+            "offsets": bad,
+        }
+    )
+    return packed
+
+
+def test_an_agent_shrugs_off_random_payloads(router_port: int, tmp_path: Path) -> None:
+    cfg = tmp_path / "swarm.toml"
+    cfg.write_text(tomli_w.dumps(default_config(3)))
+    starts = tmp_path / "starts.json"
+    starts.write_text(
+        json.dumps(
+            {"tb3_1": [0.6, 0.3, 0.0], "tb3_2": [-0.6, 0.5, 1.0], "tb3_3": [0.0, -0.7, -2.0]}
+        )
+    )
+    common = ["--config", str(cfg), "--bus", f"local:{router_port}"]
+    logs = [(tmp_path / f"{n}.log").open("w") for n in ("world", "leader", "a1", "a2", "a3")]
+    argvs = [
+        ["world", *common, "--starts", str(starts)],
+        ["leader", *common, "--formation", "circle"],
+    ]
+    argvs += [["agent", *common, "--robot", f"tb3_{i}"] for i in (1, 2, 3)]
+    procs = [
+        subprocess.Popen([sys.executable, "-m", "swarm", *a], stdout=log, stderr=subprocess.STDOUT)
+        for a, log in zip(argvs, logs, strict=True)
+    ]
+
+    async def main() -> None:
+        keys = Keys()
+        bus = await open_bus(BusProfile.local(router_port))
+        states: dict[str, AgentState] = {}
+        status: dict[str, dict[str, object]] = {}
+
+        def on_state(key: str, payload: bytes) -> None:
+            with contextlib.suppress(ProtocolError):  # the flood reaches this observer too
+                states[keys.last_chunk(key)] = decode(payload, AgentState)
+
+        def on_status(key: str, payload: bytes) -> None:
+            status["tb3_1"] = dict(decode(payload, Status).fields)
+
+        bus.subscribe(keys.state("*"), on_state)
+        bus.subscribe(keys.status("tb3_1"), on_status)
+        loop = asyncio.get_running_loop()
+
+        async def wait(cond, timeout: float, what: str) -> None:  # type: ignore[no-untyped-def]
+            deadline = loop.time() + timeout
+            while not cond():
+                assert all(p.poll() is None for p in procs), "a process died"
+                assert loop.time() < deadline, f"timed out waiting for {what}"
+                await asyncio.sleep(0.05)
+
+        def error(r: str) -> float:
+            s = states[r]
+            return math.hypot(s.target[0] - s.pose[0], s.target[1] - s.pose[1])
+
+        robots = ("tb3_1", "tb3_2", "tb3_3")
+        await wait(lambda: all(r in states and error(r) < 0.02 for r in robots), 90, "formation")
+        await wait(lambda: "ticks" in status.get("tb3_1", {}), 5, "status")
+        before = dict(status["tb3_1"])
+        targets = {  # every key tb3_1 subscribes to, with the message kind expected there
+            keys.pose("tb3_1"): "pose",
+            keys.pose("tb3_2"): "pose",
+            keys.state("tb3_2"): "state",
+            keys.state("tb3_3"): "state",
+            keys.leader_state: "leader",
+            keys.leader_formation: "formation",
+        }
+        rng = random.Random(7)
+        sent = 0
+        for i in range(PER_KEY):
+            for key, kind in targets.items():
+                bus.put(key, hostile(rng, kind))
+                sent += 1
+            if i % 10 == 0:
+                # About 10 000 messages a second: a flood, not a denial of service, so that
+                # Zenoh's congestion control (which drops under overload) keeps them all.
+                await asyncio.sleep(0.005)
+
+        # Zenoh may drop some of a flood under congestion; nearly all must arrive and be counted.
+        def counted() -> int:
+            return int(str(status["tb3_1"]["rejected"])) - int(str(before["rejected"]))
+
+        try:
+            await wait(lambda: counted() >= 0.95 * sent, 60, "the rejections to be counted")
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}: {counted()} of {sent} counted") from None
+        after = dict(status["tb3_1"])
+        assert after["mode"] in ("informed", "consensus")
+        assert float(after["period_p50_ms"]) == pytest.approx(20.0, abs=1.0)  # type: ignore[arg-type]
+        assert all(error(r) < 0.02 for r in robots), "the formation must be unaffected"
+        await bus.close()
+
+    try:
+        asyncio.run(main())
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        for log in logs:
+            log.close()
