@@ -262,6 +262,7 @@ class Recorder:
         self.status: dict[str, dict[str, Any]] = {}
         self.rejected = 0
         self.recording = False
+        self.formation_name: str | None = None
 
     def on_alive(self, key: str, alive: bool) -> None:
         who = self.keys.last_chunk(key)
@@ -287,7 +288,9 @@ class Recorder:
 
     def on_formation(self, key: str, payload: bytes) -> None:
         with contextlib.suppress(ProtocolError):
-            self.offsets = dict(decode(payload, Formation).offsets)
+            formation = decode(payload, Formation)
+            self.offsets = dict(formation.offsets)
+            self.formation_name = formation.formation
 
     def on_cmd(self, key: str, payload: bytes) -> None:
         try:

@@ -587,3 +587,19 @@ def create(robot: str, options: Mapping[str, Any], bus: Bus | None) -> SerialDri
     """Factory for the `swarm.drivers` entry point `serial`; the bus is not needed."""
     del bus
     return SerialDriver(robot, SerialSettings.from_options(options))
+
+
+def probe(options: Mapping[str, Any]) -> DeviceInfo:
+    """Read the model and firmware version without driving (for `swarm doctor`).
+
+    Raises DriverError, whose message says what is wrong (missing port, permission, no
+    answer, unsupported model or firmware). Never writes to the control table.
+    """
+    settings = SerialSettings.from_options(options)
+    link = _Link(settings.port, settings.retries)
+    try:
+        link.open()
+        driver = SerialDriver("probe", settings)
+        return driver._identify(link)
+    finally:
+        link.close()

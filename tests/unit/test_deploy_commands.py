@@ -99,11 +99,7 @@ def compose_services() -> dict[str, list[str]]:
 def test_compose_service_command_validates(service: str, mapped: dict[str, str]) -> None:
     app = swarm_app()
     raw = compose_services()[service]
-    if raw[0] not in command_names(app):
-        # The recorder's `swarm record` belongs to the sim package and is not there yet:
-        # the service is behind the "record" profile until it is (deploy/README.md).
-        assert service == "recorder", f"{service}: `swarm {raw[0]}` is not a swarm command"
-        pytest.skip(f"`swarm {raw[0]}` is not installed yet")
+    assert raw[0] in command_names(app), f"{service}: `swarm {raw[0]}` is not a swarm command"
     args = remap([interpolate(a, {}) for a in raw], mapped)
     validate(app, args)
 
