@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from simrun import assert_contract, run_sim
@@ -15,13 +16,52 @@ from simrun import assert_contract, run_sim
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
-def test_static_circle_settles(tmp_path: Path) -> None:
-    m = run_sim(tmp_path, "--robots", "4", "--formation", "circle", "--duration", "40")
-    assert_contract(m, tmp_path, 4)
+@pytest.fixture(scope="module")
+def direct_circle(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    out = tmp_path_factory.mktemp("direct")
+    return out, run_sim(out, "--robots", "4", "--formation", "circle", "--duration", "40")
+
+
+def test_static_circle_settles(direct_circle: tuple[Path, dict[str, Any]]) -> None:
+    out, m = direct_circle
+    assert_contract(m, out, 4)
     assert all(p["settle_time_s"] is not None for p in m["per_robot"].values())
     assert m["summary"]["steady_max_error_m"] <= 0.02
     assert m["loop"]["ticks"] > 4 * 40 * 50 * 0.9
     assert m["loop"]["deadline_misses"] <= 0.01 * m["loop"]["ticks"]
+
+
+def test_natnet_poses_reach_the_accuracy_of_direct_poses(
+    direct_circle: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    # Same starts and noise seed; the poses go world -> NatNet 3.0 over UDP -> swarm mocap
+    # -> Zenoh. "Within 10 %", with a 0.5 mm floor for the pose noise's own spread.
+    _, direct = direct_circle
+    m = run_sim(
+        tmp_path, "--robots", "4", "--formation", "circle", "--duration", "40", "--mocap", "natnet"
+    )
+    assert m["mocap"] == "natnet"
+    assert all(p["settle_time_s"] is not None for p in m["per_robot"].values())
+    ours, ref = m["summary"]["steady_max_error_m"], direct["summary"]["steady_max_error_m"]
+    assert ours <= 1.1 * ref + 0.0005
+
+
+def test_serial_emulated_opencrs_meet_the_foundation_accuracy(tmp_path: Path) -> None:
+    # agent -> serial driver (dynamixel-sdk) -> pty -> emulated OpenCR firmware -> world.
+    m = run_sim(
+        tmp_path,
+        "--robots",
+        "4",
+        "--formation",
+        "circle",
+        "--duration",
+        "40",
+        "--driver",
+        "serial-emulated",
+    )
+    assert m["driver"] == "serial"
+    assert all(p["settle_time_s"] is not None for p in m["per_robot"].values())
+    assert m["summary"]["steady_max_error_m"] <= 0.02
 
 
 def test_rotating_circle_tracks_within_3cm(tmp_path: Path) -> None:
