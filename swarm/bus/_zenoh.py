@@ -43,9 +43,7 @@ class _Inbox:
     def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
         # Bounded: a flood cannot grow memory without end; the oldest samples go first.
-        self._queue: deque[tuple[Callable[..., None], tuple[Any, ...]]] = deque(
-            maxlen=INBOX_LIMIT
-        )
+        self._queue: deque[tuple[Callable[..., None], tuple[Any, ...]]] = deque(maxlen=INBOX_LIMIT)
         self.overflowed = 0
         self._lock = threading.Lock()
         self._wake_pending = False
