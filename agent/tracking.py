@@ -3,7 +3,8 @@
 Theory of operation.
 - `move_to_pose` is the report's point-stabilisation law (eq. 3.9): v = k_rho rho,
   w = k_alpha alpha + k_beta beta, kept as the baseline the benchmark compares against. Its
-  stability conditions (3.10-3.12) are checked when the swarm file is loaded. Inside the
+  stability conditions (3.10-3.12) are checked when the swarm file is loaded
+  (swarm.config.MoveToPoseGains). Inside the
   report's tolerances (0.1 m, 5 deg) it stops, as the report's robots did.
 - `track` is ours. The motion capture sees the robot centre and the error is measured there,
   so the centre itself is steered (a look-ahead point would lag a moving target by its
@@ -54,18 +55,6 @@ class MoveToPoseGains:
     k_beta: float
     position_tolerance_m: float
     heading_tolerance_rad: float
-
-
-def check_move_to_pose(g: MoveToPoseGains) -> list[str]:
-    """Violations of the report's stability conditions 3.10-3.12 (empty when stable)."""
-    problems = []
-    if not g.k_rho > 0:
-        problems.append("k_rho > 0 (3.10)")
-    if not g.k_beta < 0:
-        problems.append("k_beta < 0 (3.11)")
-    if not g.k_alpha - g.k_rho > 0:
-        problems.append("k_alpha - k_rho > 0 (3.12)")
-    return problems
 
 
 def move_to_pose(

@@ -8,17 +8,18 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
+from pydantic import ValidationError
 
 from agent.formation import target
 from agent.tracking import (
     MoveToPoseGains,
     TrackerState,
     TrackGains,
-    check_move_to_pose,
     limit,
     move_to_pose,
     track,
 )
+from swarm import config
 from swarm.config import ControlSection, LimitsSection
 from swarm.geometry import BURGER, DiffDriveLimits, saturate_wheels, unicycle_step, wrap_angle
 
@@ -47,7 +48,8 @@ def test_report_gains_are_table_4_3_and_stable() -> None:
     assert (REPORT.k_rho, REPORT.k_alpha, REPORT.k_beta) == (0.8, 5.0, -2.5)
     assert REPORT.position_tolerance_m == 0.1
     assert REPORT.heading_tolerance_rad == pytest.approx(math.radians(5))
-    assert check_move_to_pose(REPORT) == []
+    defaults = config.MoveToPoseGains()  # the swarm file's defaults are the report's gains
+    assert (defaults.k_rho, defaults.k_alpha, defaults.k_beta) == (0.8, 5.0, -2.5)
 
 
 @pytest.mark.parametrize(
@@ -62,10 +64,10 @@ def test_report_gains_are_table_4_3_and_stable() -> None:
 def test_stability_conditions(
     k_rho: float, k_alpha: float, k_beta: float, broken: list[str]
 ) -> None:
-    problems = check_move_to_pose(MoveToPoseGains(k_rho, k_alpha, k_beta, 0.1, 0.1))
-    assert len(problems) == len(broken)
-    for eq, text in zip(broken, problems, strict=True):
-        assert eq in text
+    with pytest.raises(ValidationError) as err:
+        config.MoveToPoseGains(k_rho=k_rho, k_alpha=k_alpha, k_beta=k_beta)
+    for eq in broken:
+        assert eq in str(err.value)
 
 
 def test_move_to_pose_is_eq_3_9() -> None:
