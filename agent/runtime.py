@@ -18,6 +18,7 @@ from typing import TypeVar
 import numpy as np
 
 from agent.consensus import Neighbour, consensus_step
+from agent.deadlock import DeadlockState, steer
 from agent.estimator import FilterConfig, PoseFilter
 from agent.formation import frame_for, target
 from agent.membership import informed_set
@@ -25,6 +26,7 @@ from agent.safety import MotionTracker, Other, SafetyParams, check_params, safe_
 from agent.tracking import MoveToPoseGains, TrackerState, TrackGains, limit, move_to_pose, track
 from swarm.bus import Bus
 from swarm.config import SwarmConfig
+from swarm.geometry import saturate_wheels
 from swarm.protocol import (
     AgentState,
     Formation,
@@ -101,6 +103,8 @@ class AgentRuntime:
         self.others: dict[str, Received] = {}
         self.motion = MotionTracker(sf.look_ahead_m, sf.velocity_window_s)
         self.min_distance = -1.0
+        self.deadlock = DeadlockState()
+        self._constrained = False
         self.stop_reason = ""
 
         self.pose: Received | None = None
@@ -328,7 +332,16 @@ class AgentRuntime:
         tgt = target(self.xi, self.xi_rate, self.xi_accel, self.offset)
         self.target = tgt.position
 
-        if self.cfg.control.tracker == "move_to_pose":
+        detour, self.deadlock = steer(
+            now, pose, tgt.position, self.cfg.safety.enabled and self._constrained, self.deadlock
+        )
+        if detour is not None:
+            # Boxed in by the safety filter: head for a point to the right, then resume.
+            zero = np.zeros(2)
+            v, w, self.tracker_state = track(
+                pose, detour, zero, zero, self.track_gains, self.tracker_state
+            )
+        elif self.cfg.control.tracker == "move_to_pose":
             v, w = move_to_pose(pose, tgt.position, float(self.xi[2]), self.mtp_gains)
         else:
             v, w, self.tracker_state = track(
@@ -340,23 +353,35 @@ class AgentRuntime:
                 self.tracker_state,
             )
         lim = self.cfg.limits
-        v, w = limit(
-            v,
-            w,
-            self.command,
-            self.dt,
-            self.limits,
-            lim.max_linear_accel_mps2,
-            lim.max_angular_accel_radps2,
-        )
+
+        def accel_limited(v: float, w: float) -> tuple[float, float]:
+            return limit(
+                v,
+                w,
+                self.command,
+                self.dt,
+                self.limits,
+                lim.max_linear_accel_mps2,
+                lim.max_angular_accel_radps2,
+            )
+
         if self.cfg.safety.enabled:
-            # After the limiter, so acceleration limiting can never undo a barrier.
-            safe = safe_command(pose, (v, w), self._others(now), self.safety)
+            # The safety filter sees what the tracker wants (wheel-saturated), not what the
+            # acceleration limit allows this tick: judged against the last safe command, a
+            # blocked robot's nominal would shrink to nothing and the filter's deadlock
+            # escape (which needs a real nominal) could never act. The limited result is
+            # filtered once more, so the limiter can never undo a barrier.
+            others = self._others(now)
+            first = safe_command(pose, saturate_wheels(v, w, self.limits), others, self.safety)
+            safe = safe_command(pose, accel_limited(first.v, first.w), others, self.safety)
             v, w = safe.v, safe.w
+            self._constrained = bool(first.active or safe.active)
             self.min_distance = safe.min_distance_m if math.isfinite(safe.min_distance_m) else -1
-            self.counters.safety_modified += safe.modified
-            self.counters.safety_escapes += safe.escaping
-            self.counters.safety_relaxed += safe.relaxed
+            self.counters.safety_modified += first.modified or safe.modified
+            self.counters.safety_escapes += first.escaping
+            self.counters.safety_relaxed += first.relaxed or safe.relaxed
+        else:
+            v, w = accel_limited(v, w)
         self.command = (v, w)
         self.mode = "informed" if leader is not None else ("consensus" if neighbours else "alone")
         self.stop_reason = ""
@@ -418,6 +443,7 @@ class AgentRuntime:
             "safety_modified": self.counters.safety_modified,
             "safety_escapes": self.counters.safety_escapes,
             "safety_relaxed": self.counters.safety_relaxed,
+            "deadlock_escapes": self.deadlock.escapes,
             "v": self.command[0],
             "w": self.command[1],
             **self.ticker.stats.as_fields(),

@@ -17,6 +17,7 @@ has no such stamps and the arrival time is used.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import contextlib
 import logging
 import math
@@ -168,7 +169,8 @@ async def run_bridge(
     stop = stop or asyncio.Event()
     keys = Keys(cfg.name)
     try:
-        bus = await open_bus(profile)
+        # One put per robot per frame: unbatched (express) puts cost a write each.
+        bus = await open_bus(dataclasses.replace(profile, express=False))
     except Exception as exc:  # zenoh raises its own error types, which only swarm.bus knows
         raise BridgeError(f"cannot join the bus: {exc}") from None
     try:

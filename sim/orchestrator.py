@@ -263,6 +263,7 @@ class Recorder:
         self.rejected = 0
         self.recording = False
         self.formation_name: str | None = None
+        self.latest_truth: Truth | None = None
 
     def on_alive(self, key: str, alive: bool) -> None:
         who = self.keys.last_chunk(key)
@@ -307,7 +308,7 @@ class Recorder:
             self.status[m.source] = dict(m.fields)
 
     def live_errors(self) -> dict[str, float]:
-        truth = getattr(self, "latest_truth", None)
+        truth = self.latest_truth
         if truth is None or not self.leader or not self.offsets:
             return {}
         s = self.leader[-1]
@@ -647,7 +648,7 @@ def _live_line(rec: Recorder, t: float, duration: float) -> None:
     err = " ".join(f"{r}={e:.3f}" for r, e in errors.items())
     rate = f"{min(rates):.1f}-{max(rates):.1f} Hz" if rates else "-"
     misses = sum(int(f.get("deadline_misses", 0)) for r in rec.robots if (f := rec.status.get(r)))
-    line = f"t={t:5.1f}/{duration:.0f}s  error[m] {err}  loop {rate} misses {misses}"
+    line = f"t={t:5.1f}/{duration:.0f}s  error[m] {err}  loop {rate}, {misses} deadline misses"
     if sys.stdout.isatty():
         print("\r" + line.ljust(110), end="", flush=True)
     else:

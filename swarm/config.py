@@ -171,7 +171,7 @@ class SafetySection(_Section):
     """Collision avoidance with control barrier functions (agent/safety.py)."""
 
     enabled: bool = True
-    look_ahead_m: Positive = 0.05
+    look_ahead_m: Positive = 0.03
     min_distance_m: Positive = 0.22
     gamma: Positive = 2.0
     sensing_range_m: Positive = 1.0

@@ -25,6 +25,10 @@ class BusProfile:
     scouting_interface: str | None = None
     lease_ms: int = 1000
     timestamping: bool = True
+    # Express: every put leaves at once, unbatched (lowest latency for one message). A
+    # process that publishes bursts (the mocap bridge: one put per robot per frame) is
+    # faster with it off, as Zenoh then batches the burst into fewer writes.
+    express: bool = True
     config_file: Path | None = None
     extra: dict[str, str] = field(default_factory=dict)
 

@@ -86,8 +86,11 @@ class _ZSub:
 class ZenohBus:
     """A Zenoh session whose handlers run on the asyncio loop that opened it."""
 
-    def __init__(self, session: Any, loop: asyncio.AbstractEventLoop) -> None:
+    def __init__(
+        self, session: Any, loop: asyncio.AbstractEventLoop, express: bool = True
+    ) -> None:
         self.session = session
+        self.express = express
         self._inbox = _Inbox(loop)
         self._publishers: dict[str, Any] = {}
         self._closeables: list[_ZSub] = []
@@ -99,7 +102,7 @@ class ZenohBus:
     def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self.session.declare_publisher(key, express=True)
+            pub = self.session.declare_publisher(key, express=self.express)
             self._publishers[key] = pub
         if attachment is None:
             pub.put(payload)
@@ -147,7 +150,7 @@ async def open_bus(profile: BusProfile) -> ZenohBus:
     """Open a session for this profile without blocking the loop while it connects."""
     loop = asyncio.get_running_loop()
     session = await loop.run_in_executor(None, zenoh.open, _config(profile))
-    return ZenohBus(session, loop)
+    return ZenohBus(session, loop, profile.express)
 
 
 def run_router(profile: BusProfile, stop: threading.Event) -> None:

@@ -170,7 +170,7 @@ def test_fixed_starts_follow_the_report() -> None:
     assert f5.starts is not None
     for k, r in enumerate(robots(), start=1):
         x, y, yaw = f5.starts[r]
-        assert math.hypot(x, y) == pytest.approx(0.3 * k)
+        assert math.hypot(x, y) == pytest.approx(0.35 * k)
         assert math.atan2(y, x) == pytest.approx(math.radians(-36))  # 9 pi / 5, the end
         assert yaw == pytest.approx(math.radians(54), abs=1e-3)  # along its circle, CCW
     for name in ("f1-circle", "f2-line", "f4-rotating-circle", "f7-flower"):
