@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -125,7 +126,9 @@ def run_bench(
     formations: Sequence[str] = FORMATIONS,
     seed: int = 3,
     duration_s: float | None = None,
+    reuse: bool = False,
 ) -> Path:
+    """Run every formation in both variants (or, with `reuse`, read earlier runs' metrics)."""
     out.mkdir(parents=True, exist_ok=True)
     runs_dir = out / "formations-runs"
     figures = out / "formations"
@@ -156,6 +159,14 @@ def run_bench(
             cfg["control"] = dict(variant.control)
             cfg_path = run.parent / f"{formation}-{variant.name}.toml"
             cfg_path.write_text(tomli_w.dumps(cfg))
+            done = run / "metrics.json"
+            if reuse and done.exists():
+                metrics = json.loads(done.read_text())
+                runs[variant.name] = run
+                lines.append(_row(formation, variant.name, metrics))
+                if variant.name == "ours":
+                    notes[formation] = list(metrics.get("notes", []))
+                continue
             metrics = asyncio.run(
                 run_sim(
                     SimOptions(
@@ -172,14 +183,15 @@ def run_bench(
             )
             runs[variant.name] = run
             lines.append(_row(formation, variant.name, metrics))
-            notes.setdefault(formation, list(metrics.get("notes", [])))
+            if variant.name == "ours":  # the retiming notes of the continuous reference
+                notes[formation] = list(metrics.get("notes", []))
         comparison_figure(formation, runs, figures)
     lines += ["", "## The report's own figures (chapter 4.3, four real TurtleBot3s)", ""]
     lines += [f"- {f}: {REPORT_FIGURES.get(f, '-')}" for f in formations]
     lines += ["", "## What the leader did to keep every robot within its limits", ""]
     for f in formations:
         for n in notes.get(f) or ["no retiming needed"]:
-            lines.append(f"- {f}: {n}")
+            lines.append(f"- {f}: {n.removeprefix(f + ': ')}")
     lines += ["", "## Figures", ""]
     lines += [
         f"- `formations/{f}.png`: paths and errors, report (left) and ours (right)"

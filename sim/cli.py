@@ -218,12 +218,15 @@ def bench_formations(
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of starts and noise.")] = 3,
     duration: Annotated[float | None, typer.Option(help="Override every run's length (s).")] = None,
+    reuse: Annotated[
+        bool, typer.Option(help="Rebuild the report from earlier runs' metrics; run nothing new.")
+    ] = False,
 ) -> None:
     """The report's seven formations, its scheme against ours, side by side."""
     from sim.bench import FORMATIONS, run_bench
 
     names = [n.strip() for n in only.split(",")] if only else list(FORMATIONS)
-    report = run_bench(out, names, seed, duration)
+    report = run_bench(out, names, seed, duration, reuse)
     typer.echo(report.read_text())
 
 
