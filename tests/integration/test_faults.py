@@ -9,7 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import tomli_w
 from simrun import run_sim
+
+from swarm.config import default_config
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -22,9 +25,25 @@ def read_trace(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
 
 
 def test_killing_the_informed_agent_fails_over(tmp_path: Path) -> None:
-    # tb3_1 is the only informed robot of the default ring; its neighbours take over.
+    # tb3_1 is the only informed robot of the default ring; its neighbours take over. The
+    # safety filter is off here: the dead robot's body stays on the rotating circle, and
+    # with the filter on the survivors (rightly) refuse to drive through it, which would
+    # measure the obstacle, not the failover (docs/faults.md).
+    cfg = default_config(4)
+    cfg["safety"] = {"enabled": False}
+    config = tmp_path / "swarm.toml"
+    config.write_text(tomli_w.dumps(cfg))
+    out = tmp_path / "run"
     m = run_sim(
-        tmp_path, "--formation", "rotating-circle", "--duration", "30", "--kill", "tb3_1@12"
+        out,
+        "--config",
+        str(config),
+        "--formation",
+        "rotating-circle",
+        "--duration",
+        "30",
+        "--kill",
+        "tb3_1@12",
     )
     faults = m["faults"]
     assert faults["events"][0]["target"] == "tb3_1"
