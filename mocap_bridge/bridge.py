@@ -17,8 +17,8 @@ has no such stamps and the arrival time is used.
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import contextlib
+import dataclasses
 import logging
 import math
 import time
