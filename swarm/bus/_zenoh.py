@@ -86,9 +86,7 @@ class _ZSub:
 class ZenohBus:
     """A Zenoh session whose handlers run on the asyncio loop that opened it."""
 
-    def __init__(
-        self, session: Any, loop: asyncio.AbstractEventLoop, express: bool = True
-    ) -> None:
+    def __init__(self, session: Any, loop: asyncio.AbstractEventLoop, express: bool = True) -> None:
         self.session = session
         self.express = express
         self._inbox = _Inbox(loop)
