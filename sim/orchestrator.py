@@ -549,7 +549,7 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
             "seed": opts.seed,
             "tracker": cfg.control.tracker,
             "mocap": opts.mocap,
-            "driver": cfg.robots[0].driver,
+            "driver": opts.driver or cfg.robots[0].driver,
             "notes": plan.get("notes", []),
             "faults": _fault_report(opts, recorder, trace, t0, events, steady_after),
         },

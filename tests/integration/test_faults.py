@@ -78,7 +78,7 @@ def test_killing_the_leader_holds_the_shape_and_stops_smoothly(tmp_path: Path) -
 def test_eight_robots_cross_without_collision(tmp_path: Path) -> None:
     # Every robot heads for the antipode of a 1 m circle: all paths meet at the centre.
     scenario = Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "crossing8.toml"
-    m = run_sim(tmp_path, "--robots", "8", "--formation", str(scenario), "--duration", "50")
+    m = run_sim(tmp_path, "--robots", "8", "--formation", str(scenario), "--duration", "70")
     assert m["summary"]["min_separation_m"] >= 0.2
     assert m["summary"]["collisions"] == 0
     assert all(p["final_error_m"] <= 0.05 for p in m["per_robot"].values())

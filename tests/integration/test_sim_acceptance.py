@@ -59,7 +59,7 @@ def test_serial_emulated_opencrs_meet_the_foundation_accuracy(tmp_path: Path) ->
         "--driver",
         "serial-emulated",
     )
-    assert m["driver"] == "serial"
+    assert m["driver"] == "serial-emulated"
     assert all(p["settle_time_s"] is not None for p in m["per_robot"].values())
     assert m["summary"]["steady_max_error_m"] <= 0.02
 
@@ -101,7 +101,7 @@ def test_ctrl_c_stops_everything_and_leaves_no_process(tmp_path: Path) -> None:
 
 
 def _members_alive(out: Path) -> int:
-    """Processes whose command line names this run folder (the children of swarm sim)."""
+    """Processes of `swarm sim`'s children (world, leader, agents) that name this run folder."""
     count = 0
     for pid in os.listdir("/proc"):
         if not pid.isdigit():
@@ -110,6 +110,6 @@ def _members_alive(out: Path) -> int:
             cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
         except OSError:
             continue
-        if str(out) in cmdline and " sim " not in cmdline and "pytest" not in cmdline:
+        if str(out) in cmdline and "-m swarm " in cmdline and " sim " not in cmdline:
             count += 1
     return count

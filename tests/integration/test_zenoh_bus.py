@@ -30,6 +30,11 @@ def test_pubsub_and_liveliness_over_a_router(router_port: int) -> None:
         b.watch_liveliness("alive/*", lambda k, alive: members.__setitem__(k, alive))
         token = a.declare_token("alive/a")
         await _wait(lambda: members.get("alive/a") is True)
+        # Until a's first sample arrives, routes may still be settling: warm the path up
+        # on a key of its own, so no warm-up sample can mix into the counted ones.
+        warm: list[bytes] = []
+        b.subscribe("warm", lambda k, p: warm.append(p))
+        await _wait(lambda: (a.put("warm", b"w") or True) and bool(warm))
         for i in range(100):
             a.put(f"t/{i % 3}", bytes([i]))
         await _wait(lambda: len(got) == 100)
