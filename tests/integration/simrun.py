@@ -54,3 +54,16 @@ def assert_contract(m: dict[str, Any], out: Path, robots: int) -> None:
     assert header[0] == "t" and "tb3_1_error" in header and "tb3_1_target_x" in header
     assert (out / "paths.png").stat().st_size > 10_000
     assert (out / "errors.png").stat().st_size > 10_000
+
+
+def config_without_safety(tmp_path: Path, robots: int = 4) -> Path:
+    """A default swarm file with the safety filter off, for tests that isolate another path."""
+    import tomli_w
+
+    from swarm.config import default_config
+
+    cfg = default_config(robots)
+    cfg["safety"] = {"enabled": False}
+    path = tmp_path / "swarm.toml"
+    path.write_text(tomli_w.dumps(cfg))
+    return path

@@ -9,10 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import tomli_w
-from simrun import run_sim
-
-from swarm.config import default_config
+from simrun import config_without_safety, run_sim
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -29,10 +26,7 @@ def test_killing_the_informed_agent_fails_over(tmp_path: Path) -> None:
     # safety filter is off here: the dead robot's body stays on the rotating circle, and
     # with the filter on the survivors (rightly) refuse to drive through it, which would
     # measure the obstacle, not the failover (docs/faults.md).
-    cfg = default_config(4)
-    cfg["safety"] = {"enabled": False}
-    config = tmp_path / "swarm.toml"
-    config.write_text(tomli_w.dumps(cfg))
+    config = config_without_safety(tmp_path)
     out = tmp_path / "run"
     m = run_sim(
         out,

@@ -11,10 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import tomli_w
-from simrun import assert_contract, run_sim
-
-from swarm.config import default_config
+from simrun import assert_contract, config_without_safety, run_sim
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -54,10 +51,7 @@ def test_serial_emulated_opencrs_meet_the_foundation_accuracy(tmp_path: Path) ->
     # The safety filter is off: this measures the driver path against the foundation's
     # figures; with it on, a gathering knot from random starts (open in the formations and
     # faults issues) can strand robots, worse here as the OpenCR rounds commands to 0.01.
-    cfg = default_config(4)
-    cfg["safety"] = {"enabled": False}
-    config = tmp_path / "swarm.toml"
-    config.write_text(tomli_w.dumps(cfg))
+    config = config_without_safety(tmp_path)
     out = tmp_path / "run"
     m = run_sim(
         out,
