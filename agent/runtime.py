@@ -451,6 +451,9 @@ class AgentRuntime:
         trips = getattr(self.driver, "trips", None)
         if isinstance(trips, int):
             fields["watchdog_trips"] = trips
+        replaced = getattr(self.bus, "replaced", None)
+        if isinstance(replaced, int):
+            fields["bus_replaced"] = replaced  # samples skipped because newer ones came
         return fields
 
     def publish_status(self, now: float) -> None:
@@ -465,13 +468,16 @@ class AgentRuntime:
         k = self.keys
         subs = [
             # Every robot's pose: ours for control, the others' for collision avoidance.
-            self.bus.subscribe(k.pose("*"), self.on_pose),
+            # Only the newest counts: a loop that fell behind skips the stale ones.
+            self.bus.subscribe(k.pose("*"), self.on_pose, latest=True),
             self.bus.subscribe(k.leader_formation, self.on_formation),
             self.bus.watch_liveliness(k.alive("*"), self.on_alive),
         ]
-        subs += [self.bus.subscribe(k.state(n), self.on_state) for n in self.neighbours]
+        subs += [
+            self.bus.subscribe(k.state(n), self.on_state, latest=True) for n in self.neighbours
+        ]
         # Every agent listens to the leader: failover may make any of them informed.
-        subs.append(self.bus.subscribe(k.leader_state, self.on_leader))
+        subs.append(self.bus.subscribe(k.leader_state, self.on_leader, latest=True))
         await self.driver.start()
         token = self.bus.declare_token(k.alive(self.robot))
         try:

@@ -168,7 +168,7 @@ class World:
 
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
-        sub = self.bus.subscribe(self.keys.cmd("*"), self.on_command)
+        sub = self.bus.subscribe(self.keys.cmd("*"), self.on_command, latest=True)
         watch = self.bus.watch_liveliness(self.keys.alive("*"), self._on_alive)
         token = self.bus.declare_token(self.keys.alive("world"))
         try:

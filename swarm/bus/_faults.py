@@ -77,12 +77,16 @@ class FaultyBus:
         if not self.partitioned:
             self.inner.put(key, payload, attachment)
 
-    def subscribe(self, keyexpr: str, handler: Handler) -> Subscription:
+    @property
+    def replaced(self) -> int | None:
+        return getattr(self.inner, "replaced", None)
+
+    def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> Subscription:
         def gated(key: str, payload: bytes) -> None:
             if not self.partitioned:
                 handler(key, payload)
 
-        return self.inner.subscribe(keyexpr, gated)
+        return self.inner.subscribe(keyexpr, gated, latest)
 
     def declare_token(self, key: str) -> Token:
         token = _WrappedToken(self, key)

@@ -17,7 +17,9 @@ class _Sub:
     keyexpr: str
     handler: Handler
     hub: MemoryHub
+    latest: bool = False
     open: bool = True
+    pending: dict[str, bytes] = field(default_factory=dict)  # latest: undelivered, by key
 
     def close(self) -> None:
         self.open = False
@@ -65,7 +67,14 @@ class MemoryHub:
         self.published += 1
         loop = asyncio.get_running_loop()
         for sub in list(self.subs):
-            if key_matches(sub.keyexpr, key):
+            if not key_matches(sub.keyexpr, key):
+                continue
+            if sub.latest:
+                queued = key in sub.pending
+                sub.pending[key] = payload
+                if not queued:
+                    loop.call_soon(_deliver_latest, sub, key)
+            else:
                 loop.call_soon(_deliver_if_open, sub, key, payload)
 
     def notify_liveliness(self, key: str, alive: bool) -> None:
@@ -76,6 +85,12 @@ class MemoryHub:
 
 
 def _deliver_if_open(sub: _Sub, key: str, payload: bytes) -> None:
+    if sub.open:
+        sub.handler(key, payload)
+
+
+def _deliver_latest(sub: _Sub, key: str) -> None:
+    payload = sub.pending.pop(key)
     if sub.open:
         sub.handler(key, payload)
 
@@ -97,8 +112,8 @@ class MemoryBus:
         if attachment is not None:
             self.hub.attachments[key] = attachment
 
-    def subscribe(self, keyexpr: str, handler: Handler) -> _Sub:
-        sub = _Sub(keyexpr, handler, self.hub)
+    def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> _Sub:
+        sub = _Sub(keyexpr, handler, self.hub, latest)
         self.hub.subs.append(sub)
         self._own.append(sub)
         return sub

@@ -5,6 +5,13 @@ callbacks here do only one thing: append to a deque and, if the loop is not alre
 drain it, wake the loop once. That coalescing keeps the hand-off cheap at high rates, and
 every handler then runs on the loop thread, where an exception is caught and counted
 instead of vanishing inside Zenoh's thread.
+
+A `latest` subscription keeps at most one undelivered sample per key: a newer one replaces
+it in place. Poses are the case: an agent that falls behind (eight robots' poses at 120 Hz
+on a busy Pi) must act on the newest pose of each robot, not work through a backlog of old
+ones while its control loop starves; without it, a loaded agent ran 0.1-0.3 s behind the
+world and its collision avoidance acted on where the others had been. A drain handles what
+was queued when it began and yields, so a flood can never hold the loop.
 """
 
 from __future__ import annotations
@@ -48,11 +55,37 @@ class _Inbox:
         self._lock = threading.Lock()
         self._wake_pending = False
         self.handler_errors = 0
+        # Undelivered samples of `latest` subscriptions, by (handler, key).
+        self._latest: dict[tuple[Handler, str], bytes] = {}
+        self.replaced = 0  # samples superseded before delivery (latest subscriptions)
 
     def push(self, fn: Callable[..., None], *args: Any) -> None:
         if len(self._queue) == INBOX_LIMIT:
             self.overflowed += 1
         self._queue.append((fn, args))
+        self._wake()
+
+    def push_latest(self, handler: Handler, key: str, payload: bytes) -> None:
+        slot = (handler, key)
+        with self._lock:
+            if slot in self._latest:
+                self._latest[slot] = payload
+                self.replaced += 1
+                return  # already queued: the delivery will take this newer payload
+            self._latest[slot] = payload
+        self.push(self._deliver_latest, slot)
+
+    def pending_latest(self) -> list[bytes]:
+        """The payloads waiting in latest slots (for tests and diagnostics)."""
+        with self._lock:
+            return list(self._latest.values())
+
+    def _deliver_latest(self, slot: tuple[Handler, str]) -> None:
+        with self._lock:
+            payload = self._latest.pop(slot)
+        slot[0](slot[1], payload)
+
+    def _wake(self) -> None:
         with self._lock:
             if self._wake_pending:
                 return
@@ -64,7 +97,9 @@ class _Inbox:
     def _drain(self) -> None:
         with self._lock:
             self._wake_pending = False
-        while self._queue:
+        # Only what is queued now: later pushes have scheduled their own drain, and the
+        # loop's other work (the control tick) runs in between.
+        for _ in range(len(self._queue)):
             fn, args = self._queue.popleft()
             try:
                 fn(*args)
@@ -107,13 +142,21 @@ class ZenohBus:
         else:
             pub.put(payload, attachment=attachment)
 
-    def subscribe(self, keyexpr: str, handler: Handler) -> _ZSub:
+    @property
+    def replaced(self) -> int:
+        return self._inbox.replaced
+
+    def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> _ZSub:
         inbox = self._inbox
 
         def on_sample(sample: Any) -> None:
             inbox.push(handler, str(sample.key_expr), sample.payload.to_bytes())
 
-        sub = _ZSub(self.session.declare_subscriber(keyexpr, on_sample))
+        def on_sample_latest(sample: Any) -> None:
+            inbox.push_latest(handler, str(sample.key_expr), sample.payload.to_bytes())
+
+        callback = on_sample_latest if latest else on_sample
+        sub = _ZSub(self.session.declare_subscriber(keyexpr, callback))
         self._closeables.append(sub)
         return sub
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 
 import pytest
 
@@ -62,6 +63,32 @@ def test_a_failing_handler_is_counted_and_delivery_goes_on(router_port: int) -> 
         await asyncio.sleep(0)  # let the declarations reach the router before publishing
         await _wait(lambda: (a.put("x", b"1") or True) and len(good) > 0)
         assert b.handler_errors >= 1
+        await a.close()
+        await b.close()
+
+    asyncio.run(main())
+
+
+def test_a_latest_subscriber_that_fell_behind_skips_to_the_newest_sample(
+    router_port: int,
+) -> None:
+    async def main() -> None:
+        a = await open_bus(BusProfile.local(router_port))
+        b = await open_bus(BusProfile.local(router_port))
+        newest: list[bytes] = []
+        b.subscribe("p/*", lambda k, p: newest.append(p), latest=True)
+        await _wait(lambda: (a.put("p/warm", b"w") or True) and b"w" in newest)
+        # The loop stays blocked (no await) until Zenoh's thread has handed over the whole
+        # burst: a latest subscriber must then get one delivery, the newest, not a backlog.
+        for i in range(200):
+            a.put("p/1", b"%d" % i)
+        deadline = time.monotonic() + 10
+        while b"199" not in b._inbox.pending_latest():
+            assert time.monotonic() < deadline, "the burst never reached the inbox"
+            time.sleep(0.001)
+        await _wait(lambda: newest[-1] == b"199")
+        assert [p for p in newest if p != b"w"] == [b"199"]
+        assert b.replaced >= 199  # (warm-up samples may have been replaced too)
         await a.close()
         await b.close()
 

@@ -155,7 +155,10 @@ def test_malformed_payloads_are_counted_and_the_loop_keeps_ticking() -> None:
     async def main() -> None:
         async with running() as (rt, _driver, world):
             bad_pose = msgpack.packb({"schema": 1, "type": "pose", "robot": "tb3_1", "x": math.nan})
+            # Poses, states and the leader's state are latest-only subscriptions: each bad
+            # sample on one key is handed in once the one before it was taken.
             world.put(KEYS.pose("tb3_1"), bad_pose)
+            await wait_until(lambda: rt.counters.rejected == 1)
             world.put(KEYS.pose("tb3_1"), b"\xc1\xc1 not msgpack")
             world.put(KEYS.state("tb3_2"), encode(Formation(formation="x", version=1, offsets={})))
             world.put(KEYS.leader_state, b"")
@@ -193,11 +196,13 @@ def test_spoofed_states_and_poses_are_counted() -> None:
 def test_replayed_messages_are_counted_as_stale() -> None:
     async def main() -> None:
         async with running() as (rt, _driver, world):
-            world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 5))
+            # Latest-only subscriptions: the replay is sent once the original was taken.
             world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 5))
             world.put(KEYS.state("tb3_2"), state_msg("tb3_2", seq=3))
-            world.put(KEYS.state("tb3_2"), state_msg("tb3_2", seq=2))
             world.put(KEYS.leader_state, leader_msg(4, (0.0, 0.0, 0.0, 1.0)))
+            await wait_until(lambda: rt.pose is not None and "tb3_2" in rt.states and rt.leader is not None)
+            world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 5))
+            world.put(KEYS.state("tb3_2"), state_msg("tb3_2", seq=2))
             world.put(KEYS.leader_state, leader_msg(4, (9.0, 0.0, 0.0, 1.0)))
             await wait_until(lambda: rt.counters.stale == 3)
             assert rt.leader is not None

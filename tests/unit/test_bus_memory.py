@@ -255,3 +255,24 @@ def test_close_removes_subscriptions_from_the_hub() -> None:
         await other.close()
 
     asyncio.run(main())
+
+
+def test_a_latest_subscription_gets_only_the_newest_undelivered_sample_per_key() -> None:
+    async def main() -> None:
+        bus = MemoryBus()
+        newest: list[tuple[str, bytes]] = []
+        every: list[bytes] = []
+        bus.subscribe("swarm/a/pose/*", lambda k, p: newest.append((k, p)), latest=True)
+        bus.subscribe("swarm/a/pose/*", lambda k, p: every.append(p))
+        for i in range(5):  # a burst while the loop is busy elsewhere
+            bus.put("swarm/a/pose/tb3_1", b"1-%d" % i)
+            bus.put("swarm/a/pose/tb3_2", b"2-%d" % i)
+        await wait_until(lambda: len(every) == 10)
+        assert sorted(newest) == [("swarm/a/pose/tb3_1", b"1-4"), ("swarm/a/pose/tb3_2", b"2-4")]
+        # Once delivered, the next sample is delivered again: nothing is held back.
+        bus.put("swarm/a/pose/tb3_1", b"1-5")
+        await wait_until(lambda: len(newest) == 3)
+        assert newest[-1] == ("swarm/a/pose/tb3_1", b"1-5")
+        await bus.close()
+
+    asyncio.run(main())
