@@ -200,7 +200,9 @@ def test_replayed_messages_are_counted_as_stale() -> None:
             world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 5))
             world.put(KEYS.state("tb3_2"), state_msg("tb3_2", seq=3))
             world.put(KEYS.leader_state, leader_msg(4, (0.0, 0.0, 0.0, 1.0)))
-            await wait_until(lambda: rt.pose is not None and "tb3_2" in rt.states and rt.leader is not None)
+            await wait_until(
+                lambda: rt.pose is not None and "tb3_2" in rt.states and rt.leader is not None
+            )
             world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 5))
             world.put(KEYS.state("tb3_2"), state_msg("tb3_2", seq=2))
             world.put(KEYS.leader_state, leader_msg(4, (9.0, 0.0, 0.0, 1.0)))
