@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 from enum import StrEnum
 from pathlib import Path
@@ -43,6 +44,7 @@ def describe(plan: Plan) -> dict[str, object]:
             {"kind": s.kind, "start_s": s.start_s, "end_s": s.end_s} for s in plan.segments
         ],
         "description": plan.description,
+        "gather": None if plan.gather is None else dataclasses.asdict(plan.gather),
     }
 
 

@@ -35,6 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from leader import shapes
 from leader.feasibility import Limits, Peaks, kinematics, peaks, retime
+from leader.gather import GatherRule
 from leader.motions import (
     Blend,
     Clock,
@@ -244,6 +245,16 @@ class LimitsSpec(_Model):
         )
 
 
+class GatherSpec(_Model):
+    tolerance_m: Positive = 0.1
+    hold_s: Annotated[float, Field(ge=0)] = 1.0
+    timeout_s: Positive = 60.0
+    assign: bool = True
+
+    def rule(self) -> GatherRule:
+        return GatherRule(self.tolerance_m, self.hold_s, self.timeout_s, self.assign)
+
+
 class FormationFile(_Model):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}$")] | None = None
     description: str = ""
@@ -255,6 +266,7 @@ class FormationFile(_Model):
     graph: GraphSpec | None = None
     starts: StartsSpec = StartsSpec()
     limits: LimitsSpec = LimitsSpec()
+    gather: GatherSpec | None = None
 
 
 def parse_formation(data: dict[str, Any], source: str = "formation file") -> FormationFile:
@@ -635,4 +647,5 @@ def build_plan(spec: FormationFile, robots: Sequence[str], mode: str | None = No
         retimed_from_s=retimed_from,
         segments=tuple(spans),
         description=spec.description,
+        gather=spec.gather.rule() if spec.gather is not None else None,
     )

@@ -16,6 +16,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from leader.gather import GatherRule
+
 Vec4 = tuple[float, float, float, float]
 ZERO4: Vec4 = (0.0, 0.0, 0.0, 0.0)
 
@@ -97,3 +99,5 @@ class Plan:
     retimed_from_s: float | None = None
     segments: tuple[SegmentSpan, ...] = ()
     description: str = ""
+    # Hold xi_d(0) until the robots are in their slots (leader.gather); None: start at once.
+    gather: GatherRule | None = None

@@ -1,23 +1,27 @@
 """The leader process: publishes a `Plan`'s reference and template on the bus.
 
 The trajectory clock starts when every robot of the swarm is alive (liveliness), so a
-moving formation does not run away while agents are still booting; until then xi_d(0) is
-published, which lets agents converge on the start of the trajectory.
+moving formation does not run away while agents are still booting, and, when the plan asks
+for it, once they are in their slots (leader.gather); until then xi_d(0) is published,
+which lets agents converge on the start of the trajectory.
 """
 
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 
+from leader.gather import GatherGate, assign_slots, slot_errors
 from leader.reference import Plan
 from swarm.bus import Bus
 from swarm.geometry import wrap_angle
-from swarm.protocol import Formation, Keys, LeaderState, Status, encode
+from swarm.protocol import Formation, Keys, LeaderState, Pose, ProtocolError, Status, decode, encode
 from swarm.ticker import Ticker
 
 FORMATION_PERIOD_S = 0.5
 STATUS_PERIOD_S = 1.0
+POSE_FRESH_S = 0.5  # an older pose does not show a robot in its slot
 
 
 class LeaderRuntime:
@@ -43,7 +47,25 @@ class LeaderRuntime:
         self.seq = 0
         self._next_formation = 0.0
         self._next_status = 0.0
-        self._formation = Formation(formation=plan.name, version=1, offsets=dict(plan.offsets))
+        self.gate = GatherGate(plan.gather) if plan.gather is not None else None
+        self.offsets = dict(plan.offsets)
+        self.assignment = "file order"
+        # With slot assignment the template waits for every robot's pose (agents stay
+        # stopped without one), at most the gathering timeout; then it goes in file order.
+        self._formation: Formation | None = None
+        self._assign_by: float | None = None
+        if plan.gather is None or not plan.gather.assign:
+            self._formation = Formation(formation=plan.name, version=1, offsets=self.offsets)
+        self.positions: dict[str, tuple[float, float, float]] = {}  # x, y, receipt time
+        self.started_stamp: float | None = None  # wall clock at the trajectory's start
+
+    def _on_pose(self, key: str, payload: bytes) -> None:
+        try:
+            m = decode(payload, Pose)
+        except ProtocolError:
+            return
+        if m.valid and m.robot == self.keys.last_chunk(key) and m.robot in self.robots:
+            self.positions[m.robot] = (m.x, m.y, asyncio.get_running_loop().time())
 
     def _on_alive(self, key: str, alive: bool) -> None:
         who = self.keys.last_chunk(key)
@@ -56,9 +78,37 @@ class LeaderRuntime:
     def started(self) -> bool:
         return self.t0 is not None
 
+    def _ready(self, now: float) -> bool:
+        if self.wait_for_robots and not set(self.robots) <= self.alive:
+            return False
+        if self.gate is None:
+            return True
+        fresh = self._fresh_positions(now)
+        xi = self.plan.reference.sample(0.0).xi
+        return self.gate.update(now, slot_errors(xi, self.offsets, fresh))
+
+    def _fresh_positions(self, now: float) -> dict[str, tuple[float, float]]:
+        return {r: (p[0], p[1]) for r, p in self.positions.items() if now - p[2] <= POSE_FRESH_S}
+
+    def _settle_template(self, now: float) -> None:
+        assert self.plan.gather is not None
+        if self._assign_by is None:
+            self._assign_by = now + self.plan.gather.timeout_s
+        fresh = self._fresh_positions(now)
+        if set(self.robots) <= set(fresh):
+            xi = self.plan.reference.sample(0.0).xi
+            self.offsets = assign_slots(xi, self.offsets, fresh)
+            self.assignment = "nearest slots"
+        elif now < self._assign_by:
+            return
+        self._formation = Formation(formation=self.plan.name, version=1, offsets=self.offsets)
+
     def tick(self, now: float) -> None:
-        if self.t0 is None and (not self.wait_for_robots or set(self.robots) <= self.alive):
+        if self._formation is None:
+            self._settle_template(now)
+        if self.t0 is None and self._formation is not None and self._ready(now):
             self.t0 = now
+            self.started_stamp = time.time()
         t = 0.0 if self.t0 is None else now - self.t0
         sample = self.plan.reference.sample(t)
         rate, accel = sample.xi_rate, sample.xi_accel
@@ -74,7 +124,7 @@ class LeaderRuntime:
             xi_accel=accel,
         )
         self.bus.put(self.keys.leader_state, encode(msg))
-        if now >= self._next_formation:
+        if self._formation is not None and now >= self._next_formation:
             self._next_formation = now + FORMATION_PERIOD_S
             self.bus.put(self.keys.leader_formation, encode(self._formation))
         if now >= self._next_status:
@@ -84,16 +134,37 @@ class LeaderRuntime:
                 "started": self.started,
                 "trajectory_time_s": t,
                 "robots_alive": len(self.alive),
+                **self._start_fields(now),
                 **self.ticker.stats.as_fields(),
             }
             status = Status(source=self.name, role="leader", stamp=time.time(), fields=fields)
             self.bus.put(self.keys.status(self.name), encode(status))
 
+    def _start_fields(self, now: float) -> dict[str, float | int | bool | str]:
+        fields: dict[str, float | int | bool | str] = {}
+        if self.started_stamp is not None:
+            fields["started_stamp"] = self.started_stamp
+        if self.gate is not None:
+            fields["assignment"] = self.assignment if self._formation else "waiting for poses"
+            fields["gathering"] = not self.gate.open
+            fields["gather_waited_s"] = round(self.gate.waited_s(now), 3)
+            fields["gather_timed_out"] = self.gate.timed_out
+            if math.isfinite(self.gate.worst_m):
+                fields["gather_worst_m"] = round(self.gate.worst_m, 4)
+        return fields
+
     async def run(self, stop: asyncio.Event) -> None:
         token = self.bus.declare_token(self.keys.alive(self.name))
         watch = self.bus.watch_liveliness(self.keys.alive("*"), self._on_alive)
+        poses = (
+            self.bus.subscribe(self.keys.pose("*"), self._on_pose, latest=True)
+            if self.gate is not None
+            else None
+        )
         try:
             await self.ticker.run(self.tick, stop)
         finally:
+            if poses is not None:
+                poses.close()
             watch.close()
             token.close()

@@ -398,6 +398,8 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
     bus = None
     t0 = math.nan
     t_end = math.nan
+    gather = plan.get("gather")
+    leader_start: float | None = None  # run time at which the leader's clock started
     interrupted = False
     events: list[dict[str, Any]] = []
     try:
@@ -482,6 +484,8 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
         recorder.recording = True
         t0 = time.time()
         t_end = t0 + duration
+        # A gathering leader starts its clock late: the run then lasts the plan from there.
+        plan_timed = opts.duration_s is None and plan.get("duration_s") is not None
         next_line = 0.0
         schedule = _fault_schedule(opts)
         by_name = {c.name: c for c in children}
@@ -498,6 +502,12 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
                 else:
                     fault = Fault(target=target, partitioned=on, stamp=time.time())
                     bus.put(keys.fault(target), encode(fault))
+            if gather is not None and leader_start is None:
+                started = recorder.status.get("leader", {}).get("started_stamp")
+                if isinstance(started, float):
+                    leader_start = started - t0
+                    if plan_timed:
+                        t_end = max(t_end, started + duration)
             dead = [c for c in children if not c.alive() and c.name not in killed]
             if dead:
                 raise SimError(f"{dead[0].name} died during the run:\n{dead[0].tail()}")
@@ -536,6 +546,17 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
     if not recorder.truth or not recorder.offsets or not recorder.leader:
         raise SimError("no ground truth, leader state or formation was recorded")
     truth = [s for s in recorder.truth if s[0] <= t_end]
+    gather_report = None
+    if gather is not None:
+        leader = recorder.status.get("leader", {})
+        gather_report = {
+            "rule": gather,
+            "started_at_s": None if leader_start is None else round(leader_start, 3),
+            "waited_s": leader.get("gather_waited_s"),
+            "timed_out": leader.get("gather_timed_out"),
+        }
+        if opts.steady_after_s is None and steady_after is not None and leader_start is not None:
+            steady_after += leader_start  # the plan's times count from the leader's start
     trace = build_trace(robots, t0, truth, recorder.leader, recorder.offsets, recorder.commands)
     metrics = summarize(
         trace,
@@ -551,6 +572,7 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
             "mocap": opts.mocap,
             "driver": opts.driver or cfg.robots[0].driver,
             "notes": plan.get("notes", []),
+            "gather": gather_report,
             "faults": _fault_report(opts, recorder, trace, t0, events, steady_after),
         },
     )

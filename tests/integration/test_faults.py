@@ -75,7 +75,5 @@ def test_eight_robots_cross_without_collision(tmp_path: Path) -> None:
     m = run_sim(tmp_path, "--robots", "8", "--formation", str(scenario), "--duration", "70")
     assert m["summary"]["min_separation_m"] >= 0.2
     assert m["summary"]["collisions"] == 0
-    if not all(p["final_error_m"] <= 0.05 for p in m["per_robot"].values()):
-        # Known and open (faults issue): robots can knot at the centre and the keep-right
-        # detour (agent/deadlock.py) does not always unwind them within the run.
-        pytest.xfail("not every robot reached its antipode: a deadlock knot")
+    # Every robot gets through the knot at the centre and reaches its antipode.
+    assert all(p["final_error_m"] <= 0.05 for p in m["per_robot"].values()), m["per_robot"]

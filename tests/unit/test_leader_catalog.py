@@ -99,7 +99,7 @@ def test_shipped_files_plan_for_other_swarm_sizes(n: int) -> None:
 
 def test_retiming_notes_say_what_changed() -> None:
     f7 = resolve("f7-flower", robots())
-    assert f7.retimed_from_s == pytest.approx(62.0)
+    assert f7.retimed_from_s == pytest.approx(52.0)  # hold 5 + ramped lap 42 + hold 5
     assert f7.duration_s is not None and f7.duration_s > 150
     text = "\n".join(f7.notes)
     assert "f7-flower: flower lap 42.0 s -> " in text
@@ -113,7 +113,7 @@ def test_retiming_notes_say_what_changed() -> None:
 
 def test_f4_step_mode_is_the_reports_pi_over_5_every_3_s() -> None:
     plan = resolve("f4-rotating-circle", robots(), "step")
-    hold = 15.0
+    hold = 5.0  # after the gathering gate
     t = hold + np.arange(0.0, 60.0, 0.5)
     jet = sample_array(plan.reference, t)
     k = np.floor((t - hold) / 3.0)
@@ -136,10 +136,17 @@ def test_f6_step_mode_grows_0_1_m_and_turns_pi_over_5_every_3_s() -> None:
 
 def test_f7_step_mode_uses_the_exact_eq_4_2() -> None:
     plan = resolve("f7-flower", robots(), "step")
-    t = 15.0 + 2.0 * np.arange(21) + 0.5
+    t = 5.0 + 2.0 * np.arange(21) + 0.5
     xi = xi_at(plan, list(t))
     np.testing.assert_allclose(np.diff(xi[:, 2]), math.pi / 10, atol=1e-12, rtol=0)
     np.testing.assert_allclose(xi[:, 3], np.abs(np.sin(4 * xi[:, 2])) + 0.5, atol=1e-12)
+
+
+def test_formations_from_random_starts_that_move_wait_for_the_robots_to_gather() -> None:
+    for name in ("f4-rotating-circle", "f7-flower"):
+        gather = resolve(name, robots()).gather
+        assert gather is not None and gather.tolerance_m == pytest.approx(0.12)
+    assert resolve("f1-circle", robots()).gather is None  # static: nothing to wait for
 
 
 def test_f3_is_a_move_of_xi_only() -> None:

@@ -43,7 +43,8 @@ def test_describe_with_mode_override(tmp_path: Path) -> None:
     d = json.loads(out.stdout)
     assert d["formation"] == "f4-rotating-circle"
     assert d["mode"] == "step"
-    assert d["duration_s"] == 80.0
+    assert d["duration_s"] == 70.0  # hold 5 + 20 steps of 3 s + hold 5
+    assert d["gather"] == {"tolerance_m": 0.12, "hold_s": 1.0, "timeout_s": 60.0, "assign": True}
     assert d["graph"]["informed"] == ["tb3_1"]
     bad = runner.invoke(
         app(), ["leader", "--config", str(cfg), "--formation", "nope", "--describe"]
@@ -59,13 +60,13 @@ def test_formations_lists_builtins_shipped_and_user_files(tmp_path: Path) -> Non
     assert out.exit_code == 0, out.output
     rows = {r["name"]: r for r in json.loads(out.stdout)}
     assert {"circle", "rotating-circle", "f1-circle", "f7-flower", str(mine)} <= set(rows)
-    assert rows["f7-flower"]["retimed_from_s"] == 62.0
+    assert rows["f7-flower"]["retimed_from_s"] == 52.0
     assert rows["f7-flower"]["duration_s"] > 150
     assert rows[str(mine)]["duration_s"] == 4.0
     assert rows[str(mine)]["origin"] == "file"
     text = CliRunner().invoke(app(), ["formations"])
     assert "f7-flower  [shipped, continuous]" in text.stdout
-    assert "retimed from 62.0 s" in text.stdout
+    assert "retimed from 52.0 s" in text.stdout
 
 
 def test_formations_reports_a_broken_file(tmp_path: Path) -> None:

@@ -1,0 +1,76 @@
+"""The leader process with a gathering plan: slot assignment, then the gate, on a memory bus."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from leader.catalog import resolve
+from leader.gather import slot
+from leader.runtime import LeaderRuntime
+from swarm.bus import MemoryBus
+from swarm.protocol import Formation, Keys, decode
+
+ROBOTS = ["tb3_1", "tb3_2", "tb3_3", "tb3_4"]
+KEYS = Keys("t")
+
+
+def test_template_waits_for_poses_then_assigns_nearest_slots_and_the_clock_waits_for_them() -> None:
+    async def main() -> None:
+        bus = MemoryBus()
+        templates: list[Formation] = []
+        bus.subscribe(KEYS.leader_formation, lambda k, p: templates.append(decode(p, Formation)))
+        plan = resolve("f4-rotating-circle", ROBOTS)
+        rt = LeaderRuntime(bus, KEYS, plan, ROBOTS, 20.0, wait_for_robots=False)
+        xi0 = plan.reference.sample(0.0).xi
+        file_slots = {r: slot(xi0, plan.offsets[r]) for r in ROBOTS}
+
+        rt.tick(0.0)
+        await asyncio.sleep(0)
+        assert templates == [] and not rt.started  # no poses yet: no template, no clock
+
+        # Every robot stands next to the slot the file gave the robot "after" it.
+        for i, r in enumerate(ROBOTS):
+            x, y = file_slots[ROBOTS[(i + 1) % 4]]
+            rt.positions[r] = (x + 0.3, y, 0.0)
+        rt.tick(0.05)
+        await asyncio.sleep(0)
+        assert len(templates) == 1
+        for i, r in enumerate(ROBOTS):
+            assert templates[0].offsets[r] == pytest.approx(plan.offsets[ROBOTS[(i + 1) % 4]])
+        assert not rt.started  # 0.3 m out: not gathered
+
+        # In their (assigned) slots, fresh, for the hold time: the clock starts.
+        now = 0.1
+        while now < 1.3:
+            for i, r in enumerate(ROBOTS):
+                x, y = file_slots[ROBOTS[(i + 1) % 4]]
+                rt.positions[r] = (x + 0.01, y, now)
+            rt.tick(now)
+            if now < 1.05:
+                assert not rt.started
+            now += 0.05
+        assert rt.started and rt.gate is not None and not rt.gate.timed_out
+        assert rt.gate.waited_s(now) == pytest.approx(1.05, abs=0.06)
+        await bus.close()
+
+    asyncio.run(main())
+
+
+def test_a_plan_without_gathering_starts_at_once_in_file_order() -> None:
+    async def main() -> None:
+        bus = MemoryBus()
+        templates: list[Formation] = []
+        bus.subscribe(KEYS.leader_formation, lambda k, p: templates.append(decode(p, Formation)))
+        plan = resolve("f5-rotating-line", ROBOTS)
+        assert plan.gather is None
+        rt = LeaderRuntime(bus, KEYS, plan, ROBOTS, 20.0, wait_for_robots=False)
+        rt.tick(0.0)
+        await asyncio.sleep(0)
+        assert rt.started
+        for r in ROBOTS:
+            assert templates[0].offsets[r] == pytest.approx(plan.offsets[r])
+        await bus.close()
+
+    asyncio.run(main())
