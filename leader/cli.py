@@ -76,6 +76,7 @@ def leader(
     if describe_only:
         typer.echo(json.dumps(describe(plan)))
         return
+    from leader.pace import PaceRule
     from leader.runtime import LeaderRuntime
     from swarm.bus import open_bus
     from swarm.protocol import Keys
@@ -90,8 +91,20 @@ def leader(
     async def main(stop: asyncio.Event) -> None:
         b = await open_bus(parse_bus(bus))
         try:
+            lead = cfg.leader
+            pace = (
+                PaceRule(lead.hold_after_s, lead.hold_ramp_s, lead.hold_give_up_s)
+                if lead.hold_for_poses
+                else None
+            )
             runtime = LeaderRuntime(
-                b, Keys(cfg.name), plan, cfg.robot_names, hz, wait_for_robots=wait_for_robots
+                b,
+                Keys(cfg.name),
+                plan,
+                cfg.robot_names,
+                hz,
+                wait_for_robots=wait_for_robots,
+                pace=pace,
             )
             await runtime.run(stop)
         finally:

@@ -3,7 +3,8 @@
 The trajectory clock starts when every robot of the swarm is alive (liveliness), so a
 moving formation does not run away while agents are still booting, and, when the plan asks
 for it, once they are in their slots (leader.gather); until then xi_d(0) is published,
-which lets agents converge on the start of the trajectory.
+which lets agents converge on the start of the trajectory. Once running, the trajectory
+waits (leader.pace) while a robot has no fresh pose.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import math
 import time
 
 from leader.gather import GatherGate, assign_slots, slot_errors
+from leader.pace import Pace, PaceRule, blind_robots
 from leader.reference import Plan
 from swarm.bus import Bus
 from swarm.geometry import wrap_angle
@@ -34,6 +36,7 @@ class LeaderRuntime:
         rate_hz: float = 20.0,
         wait_for_robots: bool = True,
         name: str = "leader",
+        pace: PaceRule | None = None,
     ) -> None:
         self.bus = bus
         self.keys = keys
@@ -57,6 +60,9 @@ class LeaderRuntime:
         if plan.gather is None or not plan.gather.assign:
             self._formation = Formation(formation=plan.name, version=1, offsets=self.offsets)
         self.positions: dict[str, tuple[float, float, float]] = {}  # x, y, receipt time
+        self.pace = Pace(pace) if pace is not None else None
+        self.holding_for: list[str] = []
+        self._last_tick: float | None = None
         self.started_stamp: float | None = None  # wall clock at the trajectory's start
 
     def _on_pose(self, key: str, payload: bytes) -> None:
@@ -109,11 +115,15 @@ class LeaderRuntime:
         if self.t0 is None and self._formation is not None and self._ready(now):
             self.t0 = now
             self.started_stamp = time.time()
-        t = 0.0 if self.t0 is None else now - self.t0
+        dt = 0.0 if self._last_tick is None else now - self._last_tick
+        self._last_tick = now
+        t = self._trajectory_time(now, dt)
         sample = self.plan.reference.sample(t)
         rate, accel = sample.xi_rate, sample.xi_accel
         if self.t0 is None:
             rate = accel = (0.0, 0.0, 0.0, 0.0)
+        elif self.pace is not None:
+            rate, accel = self.pace.scale(rate, accel)
         self.seq += 1
         msg = LeaderState(
             seq=self.seq,
@@ -140,8 +150,21 @@ class LeaderRuntime:
             status = Status(source=self.name, role="leader", stamp=time.time(), fields=fields)
             self.bus.put(self.keys.status(self.name), encode(status))
 
+    def _trajectory_time(self, now: float, dt: float) -> float:
+        if self.t0 is None:
+            return 0.0
+        if self.pace is None:
+            return now - self.t0
+        ages = {r: now - p[2] for r, p in self.positions.items()}
+        self.holding_for = blind_robots(ages, self.pace.rule)
+        return self.pace.advance(dt, bool(self.holding_for))
+
     def _start_fields(self, now: float) -> dict[str, float | int | bool | str]:
         fields: dict[str, float | int | bool | str] = {}
+        if self.pace is not None:
+            fields["pace"] = round(self.pace.pace, 3)
+            fields["held_s"] = round(self.pace.held_s, 3)
+            fields["holding_for"] = ",".join(self.holding_for)
         if self.started_stamp is not None:
             fields["started_stamp"] = self.started_stamp
         if self.gate is not None:
@@ -158,7 +181,7 @@ class LeaderRuntime:
         watch = self.bus.watch_liveliness(self.keys.alive("*"), self._on_alive)
         poses = (
             self.bus.subscribe(self.keys.pose("*"), self._on_pose, latest=True)
-            if self.gate is not None
+            if self.gate is not None or self.pace is not None
             else None
         )
         try:

@@ -502,12 +502,15 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
                 else:
                     fault = Fault(target=target, partitioned=on, stamp=time.time())
                     bus.put(keys.fault(target), encode(fault))
-            if gather is not None and leader_start is None:
-                started = recorder.status.get("leader", {}).get("started_stamp")
-                if isinstance(started, float):
-                    leader_start = started - t0
-                    if plan_timed:
-                        t_end = max(t_end, started + duration)
+            leader_status = recorder.status.get("leader", {})
+            started = leader_status.get("started_stamp")
+            if isinstance(started, float):
+                leader_start = started - t0
+                if plan_timed:
+                    # Gathering and holds for blind robots delay the plan: run it to its end.
+                    held = leader_status.get("held_s", 0.0)
+                    late = float(held) if isinstance(held, int | float) else 0.0
+                    t_end = max(t_end, started + duration + late)
             dead = [c for c in children if not c.alive() and c.name not in killed]
             if dead:
                 raise SimError(f"{dead[0].name} died during the run:\n{dead[0].tail()}")
@@ -555,7 +558,7 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
             "waited_s": leader.get("gather_waited_s"),
             "timed_out": leader.get("gather_timed_out"),
         }
-        if opts.steady_after_s is None and steady_after is not None and leader_start is not None:
+        if opts.steady_after_s is None and leader_start is not None:
             steady_after += leader_start  # the plan's times count from the leader's start
     trace = build_trace(robots, t0, truth, recorder.leader, recorder.offsets, recorder.commands)
     metrics = summarize(

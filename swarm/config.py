@@ -189,6 +189,11 @@ class SafetySection(_Section):
 
 class LeaderSection(_Section):
     rate_hz: Annotated[float, Field(ge=20, le=200)] = 20.0
+    # The trajectory waits while a robot has no fresh pose (leader/pace.py).
+    hold_for_poses: bool = True
+    hold_after_s: NonNegative = 0.25
+    hold_ramp_s: Positive = 0.25
+    hold_give_up_s: Positive = 5.0
 
 
 class WorldSection(_Section):
@@ -229,6 +234,12 @@ class SwarmConfig(_Section):
                 raise ValueError(f"graph.edges: self-loop on {a!r}")
         if self.estimator.tracking_age_s > self.timeouts.pose_s:
             raise ValueError("estimator.tracking_age_s must not exceed timeouts.pose_s")
+        lead = self.leader
+        if lead.hold_for_poses and lead.hold_after_s + lead.hold_ramp_s > self.timeouts.pose_s:
+            raise ValueError(
+                "leader.hold_after_s + leader.hold_ramp_s must not exceed timeouts.pose_s "
+                "(the reference must be at rest when a blind robot stops)"
+            )
         cut_off = [names[i] for i in self.unreachable_indices()]
         if cut_off:
             raise ValueError(

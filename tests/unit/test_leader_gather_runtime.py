@@ -1,4 +1,4 @@
-"""The leader process with a gathering plan: slot assignment, then the gate, on a memory bus."""
+"""The leader process on a memory bus: slot assignment, the gathering gate, the pace."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import pytest
 
 from leader.catalog import resolve
 from leader.gather import slot
+from leader.pace import PaceRule
 from leader.runtime import LeaderRuntime
 from swarm.bus import MemoryBus
 from swarm.protocol import Formation, Keys, decode
@@ -71,6 +72,41 @@ def test_a_plan_without_gathering_starts_at_once_in_file_order() -> None:
         assert rt.started
         for r in ROBOTS:
             assert templates[0].offsets[r] == pytest.approx(plan.offsets[r])
+        await bus.close()
+
+    asyncio.run(main())
+
+
+def test_the_reference_comes_to_rest_while_a_robot_is_blind_and_goes_on_after() -> None:
+    async def main() -> None:
+        bus = MemoryBus()
+        plan = resolve("rotating-circle", ROBOTS)
+        rule = PaceRule(after_s=0.25, ramp_s=0.25, give_up_s=5.0)
+        rt = LeaderRuntime(bus, KEYS, plan, ROBOTS, 20.0, wait_for_robots=False, pace=rule)
+        assert rt.pace is not None
+
+        def see(robots: list[str], now: float) -> None:
+            for r in robots:
+                rt.positions[r] = (0.0, 0.0, now)
+
+        now = 0.0
+        while now < 2.0:  # everyone seen: the trajectory runs at full pace
+            see(ROBOTS, now)
+            rt.tick(now)
+            now += 0.05
+        running = rt.pace.tau
+        assert running == pytest.approx(now - 0.05, abs=1e-9)
+        while now < 4.0:  # tb3_3 goes blind from t = 2
+            see(["tb3_1", "tb3_2", "tb3_4"], now)
+            rt.tick(now)
+            now += 0.05
+        assert rt.holding_for == ["tb3_3"] and rt.pace.pace == 0.0
+        # It ran on for the 0.25 s before it noticed and half of the 0.25 s ramp.
+        assert rt.pace.tau == pytest.approx(running + 0.05 + 0.25 + 0.125, abs=0.06)
+        held = rt.pace.tau
+        see(ROBOTS, now)
+        rt.tick(now)
+        assert rt.holding_for == [] and rt.pace.pace > 0.0 and rt.pace.tau > held
         await bus.close()
 
     asyncio.run(main())

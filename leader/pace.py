@@ -1,0 +1,70 @@
+"""The leader's pace: its trajectory clock slows to a stop while a robot is blind. Pure.
+
+Theory of operation.
+- An agent whose robot has had no pose for `timeouts.pose_s` stops it (agent/estimator.py):
+  a robot must not drive on dead reckoning for long. The reference does not know that, so
+  in a mocap blackout every robot stood still while xi_d(t) ran on, and the formation error
+  grew by the reference's speed times the rest of the blackout (f4 and f7, 1 s blackouts:
+  steady max 1.7-2.3 times the clean run's).
+- So the leader also reads `pose/*` and runs its trajectory at a pace p in [0, 1]
+  (trajectory seconds per second). While some robot's newest pose is older than
+  `after_s`, p falls to 0 over `ramp_s`; when every robot is seen again it rises back to 1
+  over `ramp_s`. With after_s + ramp_s <= timeouts.pose_s the reference is at rest by the
+  time the robots stop, and the swarm waits where it is instead of falling behind.
+- The published derivatives are those of the slowed trajectory: with tau the trajectory
+  time, d xi/dt = p xi'(tau) and d2 xi/dt2 = p^2 xi''(tau) + (dp/dt) xi'(tau), so the agents'
+  feed-forward follows the slow-down exactly.
+- A robot whose poses have been missing for longer than `give_up_s` no longer holds the
+  swarm (it left the arena or its rigid body is gone): the others go on without it. A robot
+  never seen holds nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class PaceRule:
+    after_s: float = 0.25
+    ramp_s: float = 0.25
+    give_up_s: float = 5.0
+
+
+def blind_robots(ages: Mapping[str, float], rule: PaceRule) -> list[str]:
+    """The robots whose poses are late enough to hold the swarm (ages of their newest)."""
+    return sorted(r for r, age in ages.items() if rule.after_s < age <= rule.give_up_s)
+
+
+class Pace:
+    """Trajectory time advanced at a pace that ramps between 0 and 1."""
+
+    def __init__(self, rule: PaceRule) -> None:
+        self.rule = rule
+        self.tau = 0.0  # trajectory time
+        self.pace = 1.0
+        self.pace_rate = 0.0  # d pace / dt over the last step
+        self.held_s = 0.0  # wall time lost to holding, in total
+
+    def advance(self, dt: float, hold: bool) -> float:
+        """Move on by dt seconds of wall time; the new trajectory time."""
+        if dt <= 0.0:
+            return self.tau
+        step = dt / self.rule.ramp_s
+        target = 0.0 if hold else 1.0
+        new = min(max(target, self.pace - step), self.pace + step)
+        self.pace_rate = (new - self.pace) / dt
+        self.tau += 0.5 * (self.pace + new) * dt
+        self.held_s += dt - 0.5 * (self.pace + new) * dt
+        self.pace = new
+        return self.tau
+
+    def scale(
+        self, rate: tuple[float, ...], accel: tuple[float, ...]
+    ) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+        """The reference's derivatives in wall time, at the current pace."""
+        p, dp = self.pace, self.pace_rate
+        r = tuple(p * v for v in rate)
+        a = tuple(p * p * av + dp * v for av, v in zip(accel, rate, strict=True))
+        return (r[0], r[1], r[2], r[3]), (a[0], a[1], a[2], a[3])
