@@ -15,8 +15,12 @@ Theory of operation.
   keeps up without error. It may drive backwards when u points behind it (a hysteresis
   band keeps it from dithering between the two), which halves the turning needed from
   random starts. Near a static target a hold band (enter/exit hysteresis) stops it instead
-  of letting pose noise spin the wheels; when such a target starts to accelerate, the robot
-  turns on the spot to face the way it will go before it moves.
+  of letting pose noise spin the wheels; inside the exit band but outside the hold, it
+  corrects along its heading only: turning to face an error of a few millimetres would
+  swing the heading through a large angle for nothing (f6 from its start poses: a 7 mm
+  error turned a robot 90 deg off the way it was about to go, and cost 4 cm at the start of
+  the spiral). When such a target starts to accelerate, the robot turns on the spot to face
+  the way it will go before it moves.
 - `limit` applies the per-wheel saturation that keeps curvature, then acceleration limits.
 """
 
@@ -103,6 +107,11 @@ def track(
         return 0.0, g.k_heading * turn, TrackerState(direction, False)
     if static and (dist < g.hold_enter_m or (holding and dist < g.hold_exit_m)):
         return 0.0, 0.0, TrackerState(state.direction, True)
+    if static and dist < g.hold_exit_m:
+        ahead_m = float(error[0] * math.cos(theta) + error[1] * math.sin(theta))
+        if abs(ahead_m) < g.hold_enter_m:
+            return 0.0, 0.0, TrackerState(state.direction, True)
+        return g.k_position * ahead_m, 0.0, TrackerState(state.direction, False)
     holding = False
 
     u = np.asarray(v_d, dtype=np.float64) + g.k_position * error

@@ -207,6 +207,22 @@ def test_hold_band_hysteresis() -> None:
     assert (v, w) != (0.0, 0.0) and not s.holding
 
 
+def test_inside_the_exit_band_a_static_target_is_approached_along_the_heading_only() -> None:
+    zero = np.zeros(2)
+    gap = (TRACK.hold_enter_m + TRACK.hold_exit_m) / 2
+    robot = np.array([0.0, 0.0, 0.3])
+    ahead = np.array([gap * math.cos(0.3), gap * math.sin(0.3)])
+    v, w, s = track(robot, ahead, zero, zero, TRACK, TrackerState())
+    assert v == pytest.approx(TRACK.k_position * gap) and w == 0.0 and not s.holding
+    behind = -ahead
+    v, w, _ = track(robot, behind, zero, zero, TRACK, TrackerState())
+    assert v == pytest.approx(-TRACK.k_position * gap) and w == 0.0
+    # A few millimetres to the side: no turn on the spot for it, the robot holds.
+    beside = np.array([-gap * math.sin(0.3), gap * math.cos(0.3)])
+    v, w, s = track(robot, beside, zero, zero, TRACK, TrackerState())
+    assert (v, w) == (0.0, 0.0) and s.holding
+
+
 def test_no_hold_for_a_moving_target_even_when_close() -> None:
     p = np.array([0.0, 0.0, 0.0])
     v, _, s = track(
