@@ -87,8 +87,8 @@ class LeaderRuntime:
     def _ready(self, now: float) -> bool:
         if self.wait_for_robots and not set(self.robots) <= self.alive:
             return False
-        if self.gate is None:
-            return True
+        if self.gate is None or self.plan.steady_after_s is None:
+            return True  # a static formation has nothing to wait for: only the assignment
         fresh = self._fresh_positions(now)
         xi = self.plan.reference.sample(0.0).xi
         return self.gate.update(now, slot_errors(xi, self.offsets, fresh))

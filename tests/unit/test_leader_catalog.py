@@ -146,7 +146,10 @@ def test_formations_from_random_starts_that_move_wait_for_the_robots_to_gather()
     for name in ("f4-rotating-circle", "f7-flower"):
         gather = resolve(name, robots()).gather
         assert gather is not None and gather.tolerance_m == pytest.approx(0.12)
-    assert resolve("f1-circle", robots()).gather is None  # static: nothing to wait for
+    for name in ("f1-circle", "f2-line"):  # static from random starts: the assignment only
+        gather = resolve(name, robots()).gather
+        assert gather is not None and gather.assign
+        assert resolve(name, robots()).steady_after_s is None
 
 
 def test_f3_is_a_move_of_xi_only() -> None:

@@ -110,3 +110,17 @@ def test_the_reference_comes_to_rest_while_a_robot_is_blind_and_goes_on_after() 
         await bus.close()
 
     asyncio.run(main())
+
+
+def test_a_static_formation_starts_once_assigned_without_waiting_for_the_robots() -> None:
+    async def main() -> None:
+        bus = MemoryBus()
+        plan = resolve("f1-circle", ROBOTS)
+        rt = LeaderRuntime(bus, KEYS, plan, ROBOTS, 20.0, wait_for_robots=False)
+        for i, r in enumerate(ROBOTS):
+            rt.positions[r] = (3.0 + i, 3.0, 0.0)  # far from every slot
+        rt.tick(0.0)
+        assert rt.assignment == "nearest slots" and rt.started
+        await bus.close()
+
+    asyncio.run(main())
