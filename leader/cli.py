@@ -93,7 +93,9 @@ def leader(
         try:
             lead = cfg.leader
             pace = (
-                PaceRule(lead.hold_after_s, lead.hold_ramp_s, lead.hold_give_up_s)
+                PaceRule(
+                    lead.hold_after_s, lead.hold_ramp_s, lead.hold_give_up_s, lead.hold_resume_s
+                )
                 if lead.hold_for_poses
                 else None
             )

@@ -9,8 +9,11 @@ Theory of operation.
 - So the leader also reads `pose/*` and runs its trajectory at a pace p in [0, 1]
   (trajectory seconds per second). While some robot's newest pose is older than
   `after_s`, p falls to 0 over `ramp_s`; when every robot is seen again it rises back to 1
-  over `ramp_s`. With after_s + ramp_s <= timeouts.pose_s the reference is at rest by the
-  time the robots stop, and the swarm waits where it is instead of falling behind.
+  over `resume_s`. With after_s + ramp_s <= timeouts.pose_s the reference is at rest by the
+  time the robots stop, and the swarm waits where it is instead of falling behind. The
+  way back is gentler (1 s by default): the robots start from rest, and with the graph
+  passing the reference on hop by hop, a quarter-second ramp left the uninformed ones 2 cm
+  behind (f4 in blackouts).
 - The published derivatives are those of the slowed trajectory: with tau the trajectory
   time, d xi/dt = p xi'(tau) and d2 xi/dt2 = p^2 xi''(tau) + (dp/dt) xi'(tau), so the agents'
   feed-forward follows the slow-down exactly.
@@ -27,9 +30,10 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class PaceRule:
-    after_s: float = 0.25
-    ramp_s: float = 0.25
+    after_s: float = 0.1
+    ramp_s: float = 0.4
     give_up_s: float = 5.0
+    resume_s: float = 1.0
 
 
 def blind_robots(ages: Mapping[str, float], rule: PaceRule) -> list[str]:
@@ -51,9 +55,10 @@ class Pace:
         """Move on by dt seconds of wall time; the new trajectory time."""
         if dt <= 0.0:
             return self.tau
-        step = dt / self.rule.ramp_s
         target = 0.0 if hold else 1.0
-        new = min(max(target, self.pace - step), self.pace + step)
+        new = min(
+            max(target, self.pace - dt / self.rule.ramp_s), self.pace + dt / self.rule.resume_s
+        )
         self.pace_rate = (new - self.pace) / dt
         self.tau += 0.5 * (self.pace + new) * dt
         self.held_s += dt - 0.5 * (self.pace + new) * dt

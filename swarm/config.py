@@ -191,9 +191,10 @@ class LeaderSection(_Section):
     rate_hz: Annotated[float, Field(ge=20, le=200)] = 20.0
     # The trajectory waits while a robot has no fresh pose (leader/pace.py).
     hold_for_poses: bool = True
-    hold_after_s: NonNegative = 0.25
-    hold_ramp_s: Positive = 0.25
+    hold_after_s: NonNegative = 0.1
+    hold_ramp_s: Positive = 0.4
     hold_give_up_s: Positive = 5.0
+    hold_resume_s: Positive = 1.0
 
 
 class WorldSection(_Section):

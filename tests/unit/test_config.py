@@ -311,11 +311,11 @@ def test_check_config_fails_cleanly_on_a_binary_file(tmp_path: Path) -> None:
 
 def test_the_leader_must_be_at_rest_before_a_blind_robot_stops() -> None:
     def slow_leader(data: dict[str, Any]) -> None:
-        data["leader"] = {"hold_after_s": 0.4, "hold_ramp_s": 0.25}
+        data["leader"] = {"hold_after_s": 0.2, "hold_ramp_s": 0.4}
 
     message = problem(slow_leader)
     assert "leader.hold_after_s + leader.hold_ramp_s" in message and "timeouts.pose_s" in message
     data = base(4)
     slow_leader(data)
     data["timeouts"] = {"pose_s": 0.8}
-    assert parse_config(data).leader.hold_after_s == 0.4
+    assert parse_config(data).leader.hold_after_s == 0.2

@@ -81,7 +81,7 @@ def test_the_reference_comes_to_rest_while_a_robot_is_blind_and_goes_on_after() 
     async def main() -> None:
         bus = MemoryBus()
         plan = resolve("rotating-circle", ROBOTS)
-        rule = PaceRule(after_s=0.25, ramp_s=0.25, give_up_s=5.0)
+        rule = PaceRule(after_s=0.25, ramp_s=0.25, give_up_s=5.0, resume_s=0.25)
         rt = LeaderRuntime(bus, KEYS, plan, ROBOTS, 20.0, wait_for_robots=False, pace=rule)
         assert rt.pace is not None
 

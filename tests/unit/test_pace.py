@@ -14,7 +14,7 @@ def test_only_robots_late_but_not_given_up_hold_the_swarm() -> None:
 
 
 def test_pace_ramps_down_holds_and_ramps_back_up_and_counts_the_time_lost() -> None:
-    pace = Pace(PaceRule(ramp_s=0.25))
+    pace = Pace(PaceRule(ramp_s=0.25, resume_s=0.25))
     dt = 0.05
     for _ in range(10):  # 0.5 s running
         pace.advance(dt, hold=False)
@@ -31,6 +31,15 @@ def test_pace_ramps_down_holds_and_ramps_back_up_and_counts_the_time_lost() -> N
         pace.advance(dt, hold=False)
     assert pace.pace == pytest.approx(1.0)
     assert pace.held_s == pytest.approx(0.125 + 0.5 + 0.125)  # wall time minus trajectory time
+
+
+def test_the_way_back_takes_resume_s() -> None:
+    pace = Pace(PaceRule(ramp_s=0.4, resume_s=1.0))
+    for _ in range(10):
+        pace.advance(0.05, hold=True)
+    assert pace.pace == 0.0
+    pace.advance(0.5, hold=False)
+    assert pace.pace == pytest.approx(0.5) and pace.pace_rate == pytest.approx(1.0)
 
 
 def test_derivatives_are_those_of_the_slowed_trajectory() -> None:
