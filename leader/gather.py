@@ -32,7 +32,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 Vec4 = tuple[float, float, float, float]
 
@@ -78,6 +77,10 @@ def assign_slots(
 
     Every robot of `offsets` must have a position. Ties go to the file's order.
     """
+    # Imported here: every `swarm` process loads the formation catalogue through the CLI,
+    # and scipy.optimize would add ~45 MB to each agent that never assigns anything.
+    from scipy.optimize import linear_sum_assignment
+
     names = list(offsets)
     slots = np.array([slot(xi, offsets[n]) for n in names])
     where = np.array([positions[n] for n in names], dtype=np.float64)

@@ -16,7 +16,7 @@ import time
 from leader.gather import GatherGate, assign_slots, slot_errors
 from leader.pace import Pace, PaceRule, blind_robots
 from leader.reference import Plan
-from swarm.bus import Bus
+from swarm.bus import Bus, Subscription
 from swarm.geometry import wrap_angle
 from swarm.protocol import Formation, Keys, LeaderState, Pose, ProtocolError, Status, decode, encode
 from swarm.ticker import Ticker
@@ -60,7 +60,10 @@ class LeaderRuntime:
         if plan.gather is None or not plan.gather.assign:
             self._formation = Formation(formation=plan.name, version=1, offsets=self.offsets)
         self.positions: dict[str, tuple[float, float, float]] = {}  # x, y, receipt time
-        self.pace = Pace(pace) if pace is not None else None
+        # A static plan has nothing to pace; not reading 8 robots' poses at 120 Hz then
+        # spares the router and the cores (an 8-robot crossing on 2 cores needs them).
+        self.pace = Pace(pace) if pace is not None and plan.steady_after_s is not None else None
+        self._poses: Subscription | None = None
         self.holding_for: list[str] = []
         self._last_tick: float | None = None
         self.started_stamp: float | None = None  # wall clock at the trajectory's start
@@ -115,6 +118,9 @@ class LeaderRuntime:
         if self.t0 is None and self._formation is not None and self._ready(now):
             self.t0 = now
             self.started_stamp = time.time()
+            if self.pace is None and self._poses is not None:
+                self._poses.close()  # gathered: the poses are not needed any more
+                self._poses = None
         dt = 0.0 if self._last_tick is None else now - self._last_tick
         self._last_tick = now
         t = self._trajectory_time(now, dt)
@@ -179,15 +185,12 @@ class LeaderRuntime:
     async def run(self, stop: asyncio.Event) -> None:
         token = self.bus.declare_token(self.keys.alive(self.name))
         watch = self.bus.watch_liveliness(self.keys.alive("*"), self._on_alive)
-        poses = (
-            self.bus.subscribe(self.keys.pose("*"), self._on_pose, latest=True)
-            if self.gate is not None or self.pace is not None
-            else None
-        )
+        if self.gate is not None or self.pace is not None:
+            self._poses = self.bus.subscribe(self.keys.pose("*"), self._on_pose, latest=True)
         try:
             await self.ticker.run(self.tick, stop)
         finally:
-            if poses is not None:
-                poses.close()
+            if self._poses is not None:
+                self._poses.close()
             watch.close()
             token.close()

@@ -80,7 +80,7 @@ def test_a_plan_without_gathering_starts_at_once_in_file_order() -> None:
 def test_the_reference_comes_to_rest_while_a_robot_is_blind_and_goes_on_after() -> None:
     async def main() -> None:
         bus = MemoryBus()
-        plan = resolve("rotating-circle", ROBOTS)
+        plan = resolve("f5-rotating-line", ROBOTS)  # moving, no gathering
         rule = PaceRule(after_s=0.25, ramp_s=0.25, give_up_s=5.0, resume_s=0.25)
         rt = LeaderRuntime(bus, KEYS, plan, ROBOTS, 20.0, wait_for_robots=False, pace=rule)
         assert rt.pace is not None
@@ -124,3 +124,9 @@ def test_a_static_formation_starts_once_assigned_without_waiting_for_the_robots(
         await bus.close()
 
     asyncio.run(main())
+
+
+def test_a_static_plan_is_not_paced() -> None:
+    plan = resolve("f1-circle", ROBOTS)
+    rt = LeaderRuntime(MemoryBus(), KEYS, plan, ROBOTS, 20.0, pace=PaceRule())
+    assert rt.pace is None
