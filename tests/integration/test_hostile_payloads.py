@@ -121,9 +121,15 @@ def test_an_agent_shrugs_off_random_payloads(router_port: int, tmp_path: Path) -
                 # Zenoh's congestion control (which drops under overload) keeps them all.
                 await asyncio.sleep(0.005)
 
-        # Zenoh may drop some of a flood under congestion; nearly all must arrive and be counted.
+        # Zenoh may drop some of a flood under congestion; nearly all must arrive and be
+        # counted: rejected when decoded, or superseded by a newer sample of its key before
+        # that (poses, states and the leader's state are latest-only subscriptions).
         def counted() -> int:
-            return int(str(status["tb3_1"]["rejected"])) - int(str(before["rejected"]))
+            now = status["tb3_1"]
+            return sum(
+                int(str(now.get(k, 0))) - int(str(before.get(k, 0)))
+                for k in ("rejected", "bus_replaced")
+            )
 
         try:
             await wait(lambda: counted() >= 0.95 * sent, 60, "the rejections to be counted")
