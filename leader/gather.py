@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm.geometry import formation_points
+
 Vec4 = tuple[float, float, float, float]
 
 
@@ -44,27 +46,18 @@ class GatherRule:
     assign: bool = True
 
 
-def slot(xi: Vec4, offset: tuple[float, float]) -> tuple[float, float]:
-    """Where a robot with this template offset belongs in formation state xi (eq. 3.37)."""
-    x, y, theta, scale = xi
-    c, s = math.cos(theta), math.sin(theta)
-    return x + scale * (c * offset[0] - s * offset[1]), y + scale * (s * offset[0] + c * offset[1])
-
-
 def slot_errors(
     xi: Vec4,
     offsets: Mapping[str, tuple[float, float]],
     positions: Mapping[str, tuple[float, float]],
 ) -> dict[str, float]:
     """Each robot's distance from its slot; inf for a robot whose position is unknown."""
+    names = list(offsets)
+    slots = formation_points(xi, np.array([offsets[n] for n in names]))
     out = {}
-    for name, off in offsets.items():
+    for name, (sx, sy) in zip(names, slots, strict=True):
         pos = positions.get(name)
-        if pos is None:
-            out[name] = math.inf
-        else:
-            sx, sy = slot(xi, off)
-            out[name] = math.hypot(pos[0] - sx, pos[1] - sy)
+        out[name] = math.inf if pos is None else math.hypot(pos[0] - sx, pos[1] - sy)
     return out
 
 
@@ -82,7 +75,7 @@ def assign_slots(
     from scipy.optimize import linear_sum_assignment
 
     names = list(offsets)
-    slots = np.array([slot(xi, offsets[n]) for n in names])
+    slots = formation_points(xi, np.array([offsets[n] for n in names]))
     where = np.array([positions[n] for n in names], dtype=np.float64)
     cost = np.hypot(*np.moveaxis(where[:, None, :] - slots[None, :, :], 2, 0))
     rows, cols = linear_sum_assignment(cost)

@@ -51,6 +51,7 @@ class LeaderRuntime:
         self._next_formation = 0.0
         self._next_status = 0.0
         self.gate = GatherGate(plan.gather) if plan.gather is not None else None
+        self._xi0 = plan.reference.sample(0.0).xi  # where the robots gather
         self.offsets = dict(plan.offsets)
         self.assignment = "file order"
         # With slot assignment the template waits for every robot's pose (agents stay
@@ -93,8 +94,7 @@ class LeaderRuntime:
         if self.gate is None or self.plan.steady_after_s is None:
             return True  # a static formation has nothing to wait for: only the assignment
         fresh = self._fresh_positions(now)
-        xi = self.plan.reference.sample(0.0).xi
-        return self.gate.update(now, slot_errors(xi, self.offsets, fresh))
+        return self.gate.update(now, slot_errors(self._xi0, self.offsets, fresh))
 
     def _fresh_positions(self, now: float) -> dict[str, tuple[float, float]]:
         return {r: (p[0], p[1]) for r, p in self.positions.items() if now - p[2] <= POSE_FRESH_S}
@@ -105,8 +105,7 @@ class LeaderRuntime:
             self._assign_by = now + self.plan.gather.timeout_s
         fresh = self._fresh_positions(now)
         if set(self.robots) <= set(fresh):
-            xi = self.plan.reference.sample(0.0).xi
-            self.offsets = assign_slots(xi, self.offsets, fresh)
+            self.offsets = assign_slots(self._xi0, self.offsets, fresh)
             self.assignment = "nearest slots"
         elif now < self._assign_by:
             return

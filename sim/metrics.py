@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.geometry import FloatArray, rot2
+from swarm.geometry import FloatArray, formation_points
 
 SETTLE_TOLERANCE_M = 0.05
 COLLISION_DISTANCE_M = 0.2
@@ -52,12 +52,6 @@ def leader_xi_at(samples: Sequence[LeaderSample], stamps: Sequence[float], t: fl
     return np.array(s.xi) + np.array(s.xi_rate) * dt + 0.5 * np.array(s.xi_accel) * dt * dt
 
 
-def targets_for(xi: FloatArray, offsets: FloatArray) -> FloatArray:
-    """Eq. 3.37 with scale for every robot: offsets (N, 2) -> targets (N, 2)."""
-    r = rot2(float(xi[2]))
-    return np.asarray(xi[:2] + float(xi[3]) * offsets @ r.T, dtype=np.float64)
-
-
 def build_trace(
     robots: list[str],
     t0: float,
@@ -76,7 +70,7 @@ def build_trace(
         rows_t.append(stamp - t0)
         rows_p.append([poses[r] for r in robots])
         rows_a.append([applied[r] for r in robots])
-        rows_tg.append(targets_for(xi, off))
+        rows_tg.append(formation_points(xi, off))
         row_c = []
         for r in robots:
             k = bisect.bisect_right(cmd_stamps[r], stamp) - 1

@@ -40,12 +40,12 @@ from sim.metrics import (
     path_deviation,
     settle_time,
     summarize,
-    targets_for,
 )
 from sim.plant import random_starts
 from sim.rundir import write_figures, write_metrics, write_trace
 from swarm.bus import BusProfile, open_bus
 from swarm.config import ConfigError, default_config, parse_config
+from swarm.geometry import formation_points
 from swarm.protocol import (
     Command,
     Fault,
@@ -315,7 +315,7 @@ class Recorder:
         dt = truth.stamp - s.stamp
         xi = np.array(s.xi) + np.array(s.xi_rate) * dt
         off = np.array([self.offsets.get(r, (0.0, 0.0)) for r in self.robots])
-        tg = targets_for(xi, off)
+        tg = formation_points(xi, off)
         return {
             r: float(np.hypot(*(tg[i] - np.array(truth.poses[r][:2]))))
             for i, r in enumerate(self.robots)

@@ -7,6 +7,7 @@ and from the OpenCR firmware's real clamps, which are lower than the advertised 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,6 +67,13 @@ def rot2(theta: float) -> FloatArray:
     """2-D rotation matrix R(theta)."""
     c, s = math.cos(theta), math.sin(theta)
     return np.array([[c, -s], [s, c]])
+
+
+def formation_points(xi: FloatArray | Sequence[float], offsets: FloatArray) -> FloatArray:
+    """Report eq. 3.37 with the scale, for every robot: offsets (N, 2) -> points (N, 2)."""
+    x = np.asarray(xi, dtype=np.float64)
+    r = rot2(float(x[2]))
+    return np.asarray(x[:2] + float(x[3]) * np.asarray(offsets) @ r.T, dtype=np.float64)
 
 
 def unicycle_step(

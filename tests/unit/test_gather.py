@@ -10,15 +10,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from leader.gather import GatherGate, GatherRule, assign_slots, slot, slot_errors
+from leader.gather import GatherGate, GatherRule, assign_slots, slot_errors
+from swarm.geometry import formation_points
 
 OFFSETS = {"a": (0.5, 0.0), "b": (0.0, 0.5)}
 
 
-def test_slots_follow_eq_3_37_with_rotation_and_scale() -> None:
+def test_slot_errors_follow_eq_3_37_with_rotation_and_scale() -> None:
     xi = (1.0, -1.0, math.pi / 2, 2.0)
-    assert slot(xi, (0.5, 0.0)) == pytest.approx((1.0, 0.0))
-    assert slot(xi, (0.0, 0.5)) == pytest.approx((0.0, -1.0))
+    errors = slot_errors(
+        xi, {"a": (0.5, 0.0), "b": (0.0, 0.5)}, {"a": (1.0, 0.0), "b": (0.0, -1.1)}
+    )
+    assert errors == pytest.approx({"a": 0.0, "b": 0.1})
 
 
 def test_an_unseen_robot_is_infinitely_far() -> None:
@@ -70,7 +73,7 @@ def test_assigned_straight_paths_never_cross(
     xi = (0.1, -0.2, theta, 1.0)
     got = assign_slots(xi, offsets, positions)
     assert sorted(got.values()) == sorted(offsets.values())
-    segs = [(np.array(positions[n]), np.array(slot(xi, got[n]))) for n in offsets]
+    segs = [(np.array(positions[n]), formation_points(xi, np.array([got[n]]))[0]) for n in offsets]
     for (p1, q1), (p2, q2) in itertools.combinations(segs, 2):
         assert not _properly_cross(p1, q1, p2, q2)
 

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import asyncio
 
+import numpy as np
 import pytest
 
 from leader.catalog import resolve
-from leader.gather import slot
 from leader.pace import PaceRule
 from leader.runtime import LeaderRuntime
 from swarm.bus import MemoryBus
+from swarm.geometry import formation_points
 from swarm.protocol import Formation, Keys, decode
 
 ROBOTS = ["tb3_1", "tb3_2", "tb3_3", "tb3_4"]
@@ -25,7 +26,9 @@ def test_template_waits_for_poses_then_assigns_nearest_slots_and_the_clock_waits
         plan = resolve("f4-rotating-circle", ROBOTS)
         rt = LeaderRuntime(bus, KEYS, plan, ROBOTS, 20.0, wait_for_robots=False)
         xi0 = plan.reference.sample(0.0).xi
-        file_slots = {r: slot(xi0, plan.offsets[r]) for r in ROBOTS}
+        file_slots = {
+            r: tuple(formation_points(xi0, np.array([plan.offsets[r]]))[0]) for r in ROBOTS
+        }
 
         rt.tick(0.0)
         await asyncio.sleep(0)

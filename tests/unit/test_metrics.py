@@ -20,8 +20,8 @@ from sim.metrics import (
     min_separation,
     settle_time,
     summarize,
-    targets_for,
 )
+from swarm.geometry import formation_points
 
 T0 = 1_700_000_000.0  # wall-clock stamps, as the world publishes them
 
@@ -102,10 +102,10 @@ def test_leader_xi_is_carried_forward_by_rate_and_accel() -> None:
     assert leader_xi_at(samples, stamps, 25.0) == pytest.approx([5.0, 5.0, 1.0, 2.0])
 
 
-def test_targets_for_rotates_and_scales_the_template() -> None:
+def test_formation_points_rotate_and_scale_the_template() -> None:
     xi = np.array([1.0, -0.5, math.pi / 2, 2.0])
     offsets = np.array([[0.5, 0.0], [0.0, 0.5]])
-    assert targets_for(xi, offsets) == pytest.approx(np.array([[1.0, 0.5], [0.0, -0.5]]))
+    assert formation_points(xi, offsets) == pytest.approx(np.array([[1.0, 0.5], [0.0, -0.5]]))
 
 
 # ---- build_trace + summarize: the metrics.json contract ----
