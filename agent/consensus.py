@@ -32,8 +32,18 @@ bipartite graph W has the eigenvalue -1, so two agents without a leader swap rat
 tick and the oscillation grows, and a long path informed at one end diverges at 50 Hz. The
 agent's own previous rate therefore joins its average with the same weight as a neighbour
 (the report's normalisation already counts "the agent itself" as one more term): W becomes
-(D + I)^-1 (A + I), whose eigenvalues lie in (-1, 1] on any graph. The fixed point, and so
-the formation, is unchanged.
+(D + sI)^-1 (A + sI), whose eigenvalues lie in (-1, 1] on any graph for a self weight s > 0.
+The fixed point, and so the formation, is unchanged.
+
+The same iteration sets how closely the estimates follow a leader whose rate changes: each
+tick is one Jacobi step toward the rates the continuous law would give at once, so the
+estimates trail by about dt / (1 - rho(W)). With the report's weights (leader 1, like a
+neighbour; s = 1) that was 0.1 s on f4's graph: 1 cm behind when the leader paused for a
+mocap blackout. The agent therefore weighs the leader's term more (control.leader_weight,
+8: an informed agent nearly adopts xi_d, as a pinning gain does) and its own rate less
+(control.self_weight, 0.5: W's eigenvalues stay >= (s - d) / (s + d) > -1 on a d-regular
+bipartite graph). Measured offline on f4's graph during the pace's 0.4 s stop and 1 s
+restart: the uninformed estimates trail by 2.8 mm instead of 10.9 mm.
 
 Cycles of the graph admit "twisted" equilibria of theta (headings 2 pi / n apart around the
 cycle), as any consensus with wrapped differences does; agents start from theta = 0 (see

@@ -118,6 +118,7 @@ class AgentRuntime:
         self.xi_rate = np.zeros(4)
         self._xi_at = 0.0  # loop time the estimate refers to
         self.xi_accel = np.zeros(4)
+        self._heard = "alone"  # where the last estimate came from: informed, consensus, alone
         self.tracker_state = TrackerState()
         self.command = (0.0, 0.0)
         self.mode = "starting"
@@ -259,8 +260,9 @@ class AgentRuntime:
         assert isinstance(m, LeaderState)
         age = now - self.leader.at
         horizon = self.cfg.timeouts.leader_extrapolate_s
+        weight = self.cfg.control.leader_weight
         if age <= horizon:
-            return Neighbour(np.array(m.xi), np.array(m.xi_rate), age, np.array(m.xi_accel))
+            return Neighbour(np.array(m.xi), np.array(m.xi_rate), age, np.array(m.xi_accel), weight)
         # Silent leader: past the horizon its rate ramps down to zero over LEADER_STOP_S, so a
         # moving formation comes to rest smoothly and holds its shape where it stopped.
         rate = np.array(m.xi_rate)
@@ -268,7 +270,7 @@ class AgentRuntime:
         travelled = horizon + late - late**2 / (2 * LEADER_STOP_S)
         fade = 1.0 - late / LEADER_STOP_S
         decel = -rate / LEADER_STOP_S if fade > 0 else np.zeros(4)
-        return Neighbour(np.array(m.xi) + rate * travelled, rate * fade, 0.0, decel)
+        return Neighbour(np.array(m.xi) + rate * travelled, rate * fade, 0.0, decel, weight)
 
     def _stop(self, mode: str, now: float, reason: str = "") -> None:
         self.mode = mode
@@ -293,27 +295,9 @@ class AgentRuntime:
             out.append(Other(who, m.x, m.y, m.yaw, velocity, cooperative))
         return out
 
-    def tick(self, now: float) -> None:
-        estimate = self.pose_filter.estimate(now)
-        self.estimate = estimate
-        if not estimate.usable:
-            why = (
-                "no pose yet"
-                if self.pose is None
-                else f"no accepted pose for {estimate.age_s:.2f} s"
-            )
-            self._stop("no-pose", now, why)
-            self._publish(now)
-            return
-        pose = estimate.pose()
-        if self.offset is None:
-            self._stop("no-formation", now, "no formation template from the leader yet")
-            self._publish(now)
-            return
-        if self.xi is None:
-            self.xi = frame_for(pose, self.offset)
-            self._xi_at = now
-
+    def _update_estimate(self, now: float) -> None:
+        """One consensus step (eqs. 3.35/3.36) for the formation state, to `now`."""
+        assert self.xi is not None
         neighbours = self._neighbour_inputs(now)
         leader = self._leader_input(now)
         elapsed = now - self._xi_at
@@ -326,9 +310,39 @@ class AgentRuntime:
             leader,
             self.cfg.control.kappa,
             self.xi_accel,
+            self.cfg.control.self_weight,
         )
         self.xi, self.xi_rate = result.xi, result.xi_rate
         self.xi_accel = result.xi_accel if leader is not None or neighbours else np.zeros(4)
+        self._heard = "informed" if leader is not None else ("consensus" if neighbours else "alone")
+
+    def tick(self, now: float) -> None:
+        estimate = self.pose_filter.estimate(now)
+        self.estimate = estimate
+        if self.xi is None and estimate.usable and self.offset is not None:
+            self.xi = frame_for(estimate.pose(), self.offset)
+            self._xi_at = now
+        if self.xi is not None:
+            # The formation state does not depend on the robot's own pose: a blind robot keeps
+            # estimating and relaying it, so it never cuts its neighbours' path to the leader,
+            # and it resumes from a current estimate. Frozen instead, it would resume by
+            # carrying a stale rate and accel over the whole gap (after a 1 s blackout in f4,
+            # the decelerating reference's accel put every estimate 3 cm behind).
+            self._update_estimate(now)
+        if not estimate.usable:
+            why = (
+                "no pose yet"
+                if self.pose is None
+                else f"no accepted pose for {estimate.age_s:.2f} s"
+            )
+            self._stop("no-pose", now, why)
+            self._publish(now)
+            return
+        pose = estimate.pose()
+        if self.offset is None or self.xi is None:
+            self._stop("no-formation", now, "no formation template from the leader yet")
+            self._publish(now)
+            return
         tgt = target(self.xi, self.xi_rate, self.xi_accel, self.offset)
         self.target = tgt.position
 
@@ -383,7 +397,7 @@ class AgentRuntime:
         else:
             v, w = accel_limited(v, w)
         self.command = (v, w)
-        self.mode = "informed" if leader is not None else ("consensus" if neighbours else "alone")
+        self.mode = self._heard
         self.stop_reason = ""
         self.driver.send(v, w)
         self.pose_filter.command(v, w, now)

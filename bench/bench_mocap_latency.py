@@ -3,11 +3,13 @@
 Run: `python bench/bench_mocap_latency.py [--seconds 15] [--bodies 4,10] [--rate 120]`.
 For each body count it starts a Zenoh router and `swarm mocap` as processes on 127.0.0.1;
 this process streams NatNet 3.0 frames with the sim's emitter and subscribes to the poses.
-A pose's latency runs from just before its frame's `sendto` to its arrival in this process's
-handler, so it includes the bridge (socket, decode, mapping, validation, msgpack, Zenoh put),
-the router hop and this subscriber's own Zenoh-thread-to-asyncio hand-off: an upper bound on
-the bridge's share. The bridge's own share (datagram arrival to the frame's last put) comes
-from its status. Writes bench/results/mocap_latency.md.
+A pose's latency runs from just before its frame's `sendto` to its arrival in this process,
+measured twice: in a plain Zenoh callback (the sample is out of the bridge, through the
+router and delivered: "Zenoh out" as a subscriber sees it), and in an asyncio handler behind
+swarm.bus's thread-to-loop hand-off (what an agent's loop sees; the hand-off is the
+subscriber's cost, not the bridge's). Both include the bridge (socket, decode, mapping,
+validation, msgpack, Zenoh put). The bridge's own share (datagram arrival to the frame's
+last put) comes from its status. Writes bench/results/mocap_latency.md.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from pathlib import Path
 
 import msgpack
 import tomli_w
+import zenoh
 
 from sim.natnet_mocap import NatNetEmitter
 from swarm.bus import BusProfile, open_bus
@@ -39,8 +42,10 @@ RESULT = Path(__file__).resolve().parent / "results" / "mocap_latency.md"
 @dataclass
 class Phase:
     bodies: int
-    first: list[float]
+    first: list[float]  # in the asyncio handler
     last: list[float]
+    callback_first: list[float]  # in the Zenoh callback
+    callback_last: list[float]
     frames: int
     complete: int
     status: dict[str, object]
@@ -90,6 +95,17 @@ async def measure(router: int, data_port: int, seconds: float, bodies: int, rate
         counts[frame] = counts.get(frame, 0) + 1
 
     bus.subscribe(keys.pose("*"), on_pose)
+    # The same poses in a plain callback on Zenoh's thread: record and return, nothing else.
+    arrivals: list[tuple[float, bytes]] = []
+    conf = zenoh.Config()
+    for key, value in BusProfile.local(router).json5_items():
+        conf.insert_json5(key, value)
+    probe = zenoh.open(conf)
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        arrivals.append((time.perf_counter(), sample.payload.to_bytes()))
+
+    probe_sub = probe.declare_subscriber(keys.pose("*"), on_sample)
     bus.subscribe(keys.status("mocap"), lambda k, p: status.update(decode(p, Status).fields))
     poses = {i: (0.3 * i, 0.2, 0.1 * i) for i in range(1, bodies + 1)}
     try:
@@ -107,6 +123,7 @@ async def measure(router: int, data_port: int, seconds: float, bodies: int, rate
             await asyncio.sleep(0.5)
             for table in (sent, first, last, counts):
                 table.clear()
+            arrivals.clear()
             period = 1.0 / rate
             start = time.perf_counter()
             for k in range(int(seconds * rate)):
@@ -118,9 +135,27 @@ async def measure(router: int, data_port: int, seconds: float, bodies: int, rate
                 emitter.send_frame(n, time.time(), poses)
             await asyncio.sleep(1.5)  # the last poses, and a status covering the run
     finally:
+        probe_sub.undeclare()
+        probe.close()
         await bus.close()
+    cb_first: dict[int, float] = {}
+    cb_last: dict[int, float] = {}
+    for at, payload in list(arrivals):
+        frame = msgpack.unpackb(payload)["frame"]
+        if frame in sent:
+            cb_first.setdefault(frame, at - sent[frame])
+            cb_last[frame] = at - sent[frame]
     complete = sum(1 for f in sent if counts.get(f, 0) == bodies)
-    return Phase(bodies, list(first.values()), list(last.values()), len(sent), complete, status)
+    return Phase(
+        bodies,
+        list(first.values()),
+        list(last.values()),
+        list(cb_first.values()),
+        list(cb_last.values()),
+        len(sent),
+        complete,
+        status,
+    )
 
 
 def run_phase(bodies: int, seconds: float, rate: float) -> Phase:
@@ -164,17 +199,23 @@ def main() -> int:
         if not ph.last:
             print(f"{ph.bodies} bodies: no pose measured")
             return 1
-        for label, values in (("first", ph.first), ("last", ph.last)):
+        measured = (
+            ("Zenoh callback", "first", ph.callback_first),
+            ("Zenoh callback", "last", ph.callback_last),
+            ("asyncio handler", "first", ph.first),
+            ("asyncio handler", "last", ph.last),
+        )
+        for where, label, values in measured:
             p50, p99, top = (percentile(values, 50), percentile(values, 99), max(values))
             rows.append(
-                f"| {ph.bodies} | {label} | {p50 * ms:.3f} | {p99 * ms:.3f} | {top * ms:.3f} "
-                f"| {len(values)} |"
+                f"| {ph.bodies} | {where} | {label} | {p50 * ms:.3f} | {p99 * ms:.3f} "
+                f"| {top * ms:.3f} | {len(values)} |"
             )
             print(
-                f"{ph.bodies} bodies, {label} pose of a frame: p50 {p50 * ms:.3f} ms, "
+                f"{ph.bodies} bodies, {where}, {label} pose of a frame: p50 {p50 * ms:.3f} ms, "
                 f"p99 {p99 * ms:.3f} ms, max {top * ms:.3f} ms"
             )
-        ok = ok and percentile(ph.last, 99) * ms <= TARGET_P99_MS
+        ok = ok and percentile(ph.callback_last, 99) * ms <= TARGET_P99_MS
         own = (ph.status.get("processing_p50_ms"), ph.status.get("processing_p99_ms"))
         print(
             f"{ph.bodies} bodies: frames sent {ph.frames}, complete {ph.complete}; bridge's "
@@ -186,14 +227,16 @@ def main() -> int:
         f"`python bench/bench_mocap_latency.py --seconds {args.seconds:g} --bodies "
         f"{args.bodies} --rate {args.rate:g}`: for each body count, a router and `swarm mocap` "
         f"as processes on 127.0.0.1, NatNet 3.0 frames at {args.rate:g} Hz from the sim's "
-        "emitter. Latency from just before `sendto` to the pose's arrival in a Zenoh subscriber "
-        "in the sending process (so it includes the router hop and the subscriber's own "
-        "hand-off); `first` and `last` are the first and the last pose of each frame. "
+        "emitter. Latency from just before `sendto` to the pose's arrival in a subscriber in "
+        "the sending process, through the router: in a plain Zenoh callback (Zenoh out, as a "
+        "subscriber receives it) and in an asyncio handler behind swarm.bus's hand-off (what "
+        "an agent's loop sees; the hand-off is the subscriber's cost). `first` and `last` are "
+        "the first and the last pose of each frame. "
         f"Python {platform.python_version()} on {platform.machine()}, {os.cpu_count()} cores, "
         f"load average {load[0]:.2f} before and {os.getloadavg()[0]:.2f} after the run.",
         "",
-        "| bodies | pose | p50 (ms) | p99 (ms) | max (ms) | samples |",
-        "| ---: | --- | ---: | ---: | ---: | ---: |",
+        "| bodies | measured in | pose | p50 (ms) | p99 (ms) | max (ms) | samples |",
+        "| ---: | --- | --- | ---: | ---: | ---: | ---: |",
         *rows,
         "",
         "| bodies | frames sent | all poses arrived | bridge's own share p50 (ms) | p99 (ms) |",
@@ -207,7 +250,8 @@ def main() -> int:
         "The bridge's own share is from its status: datagram arrival to the frame's last Zenoh "
         "put.",
         "",
-        f"Target: p99 <= {TARGET_P99_MS} ms for the last pose of a frame: "
+        f"Target: p99 <= {TARGET_P99_MS} ms for the last pose of a frame, UDP in to Zenoh out "
+        "(the callback rows): "
         f"{'met' if ok else 'NOT met'} on this run.",
         "",
     ]

@@ -56,7 +56,8 @@ class Variant:
 VARIANTS = (
     Variant(
         "report",
-        {"rate_hz": 10.0, "tracker": "move_to_pose"},
+        # The report's eq. 3.35 as written: the leader's term weighs as much as a neighbour's.
+        {"rate_hz": 10.0, "tracker": "move_to_pose", "leader_weight": 1.0, "self_weight": 1.0},
         ("--mode", "step"),
     ),
     Variant("ours", {"rate_hz": 50.0, "tracker": "trajectory"}, ("--mode", "continuous")),

@@ -100,6 +100,10 @@ class ControlSection(_Section):
     rate_hz: Annotated[float, Field(ge=10, le=200)] = 50.0
     tracker: Literal["trajectory", "move_to_pose"] = "trajectory"
     kappa: Positive = 1.5
+    # Weights in the consensus average (agent/consensus.py): the leader's term for an
+    # informed agent (the report's eq. 3.35 has 1), and the agent's own previous rate.
+    leader_weight: Positive = 8.0
+    self_weight: Positive = 0.5
     move_to_pose: MoveToPoseGains = MoveToPoseGains()
     trajectory: TrajectoryGains = TrajectoryGains()
 

@@ -248,6 +248,32 @@ def test_with_pose_formation_and_leader_it_drives_toward_the_target() -> None:
     asyncio.run(main())
 
 
+def test_a_blind_agent_stops_but_keeps_estimating_and_relaying() -> None:
+    async def main() -> None:
+        states: list[AgentState] = []
+        async with running() as (rt, driver, world):
+            world.subscribe(KEYS.state("tb3_1"), lambda k, p: states.append(decode(p, AgentState)))
+            world.put(KEYS.leader_formation, formation_msg())
+            poses = asyncio.create_task(publish_poses(world, "tb3_1", 0.0, 0.0, 0.0))
+            world.put(KEYS.leader_state, leader_msg(1, (1.0, 0.0, 0.0, 1.0)))
+            await wait_until(lambda: rt.mode == "informed")
+            poses.cancel()
+            await wait_until(lambda: rt.mode == "no-pose")
+            blind_from = len(driver.sends)
+            # The leader moves on while the robot is blind: the estimate follows it, and the
+            # state the neighbours read says so, while the wheels stay still.
+            seq = 2
+            while not (states and states[-1].mode == "no-pose" and states[-1].xi[0] > 1.95):
+                assert seq < 1000, "the blind agent's estimate did not follow the leader"
+                world.put(KEYS.leader_state, leader_msg(seq, (2.0, 0.0, 0.0, 1.0)))
+                seq += 1
+                await asyncio.sleep(0.02)
+            assert rt.mode == "no-pose"
+            assert set(driver.sends[blind_from:]) == {(0.0, 0.0)}
+
+    asyncio.run(main())
+
+
 def test_a_neighbour_counts_only_while_its_liveliness_token_is_up() -> None:
     async def main() -> None:
         async with running(robot="tb3_2") as (rt, _driver, world):

@@ -30,6 +30,8 @@ from swarm import graph
 
 KAPPA = 1.5  # the swarm file's default
 DT = 1.0 / 50.0  # the default control rate
+WEIGHTS = (8.0, 0.5)  # the swarm file's default leader_weight and self_weight
+REPORT_WEIGHTS = (1.0, 1.0)  # eq. 3.35 as the report wrote it (plus the self term)
 ZERO = np.zeros(4)
 
 
@@ -52,6 +54,7 @@ def simulate(
     theta_ref: float = 0.0,
     hold_s: float = 2.0,
     accel_d: np.ndarray = ZERO,
+    weights: tuple[float, float] = WEIGHTS,
 ) -> Run:
     a = graph.adjacency(n, edges)
     nbrs = [graph.neighbours(a, i) for i in range(n)]
@@ -66,7 +69,11 @@ def simulate(
         t = k * DT
         t_sent = t - DT
         leader = Neighbour(
-            propagate(xi_d0, rate_d, t_sent, accel_d), rate_d + accel_d * t_sent, DT, accel_d
+            propagate(xi_d0, rate_d, t_sent, accel_d),
+            rate_d + accel_d * t_sent,
+            DT,
+            accel_d,
+            weights[0],
         )
         results = []
         for i in range(n):
@@ -82,6 +89,7 @@ def simulate(
                     leader if i == informed else None,
                     KAPPA,
                     accel[i],
+                    weights[1],
                 )
             )
         xi = [r.xi for r in results]
@@ -225,6 +233,76 @@ def test_ring_converges_on_an_accelerating_leader() -> None:
         accel_d=np.array([0.01, -0.01, 0.02, 0.0]),
     )
     assert run.converged_at is not None
+
+
+@pytest.mark.parametrize("weights", [WEIGHTS, REPORT_WEIGHTS])
+def test_bipartite_graphs_converge_with_either_weighting(weights: tuple[float, float]) -> None:
+    # Path and even ring are where a small self weight brings W's eigenvalues near -1.
+    for edges in ([(i, i + 1) for i in range(7)], [(i, (i + 1) % 8) for i in range(8)]):
+        xi0 = [np.array([0.3 * i, -0.2 * i, 0.1 * i, 1.0]) for i in range(8)]
+        run = simulate(8, edges, 0, xi0, np.array([0.0, 0.0, 0.5, 1.0]), ZERO, weights=weights)
+        assert run.converged_at is not None
+
+
+def lag_through_a_stop(weights: tuple[float, float]) -> float:
+    """Largest estimate error on a 4-ring while the leader stops, as the pace does it.
+
+    The leader moves xi_d at 0.1 m/s and decelerates linearly to rest over 0.4 s (the
+    leader's hold ramp); every agent starts on it. Positions only (x), one tick old messages.
+    """
+    n, speed, stop_at, ramp = 4, 0.1, 1.0, 0.4
+    a = graph.adjacency(n, [(i, (i + 1) % n) for i in range(n)])
+    nbrs = [graph.neighbours(a, i) for i in range(n)]
+
+    def reference(t: float) -> tuple[float, float, float]:
+        if t < stop_at:
+            return speed * t, speed, 0.0
+        s = min(t - stop_at, ramp)
+        decel = speed / ramp
+        x = speed * stop_at + speed * s - 0.5 * decel * s * s
+        return x, speed - decel * s, (-decel if t - stop_at < ramp else 0.0)
+
+    xi = [np.array([0.0, 0.0, 0.0, 1.0]) for _ in range(n)]
+    rate = [np.array([speed, 0.0, 0.0, 0.0]) for _ in range(n)]
+    accel = [ZERO.copy() for _ in range(n)]
+    worst = 0.0
+    for k in range(1, int(3.0 / DT)):
+        t = k * DT
+        x_d, v_d, a_d = reference(t - DT)
+        leader = Neighbour(
+            np.array([x_d, 0, 0, 1.0]),
+            np.array([v_d, 0, 0, 0]),
+            DT,
+            np.array([a_d, 0, 0, 0]),
+            weights[0],
+        )
+        sent = [(xi[j], rate[j], accel[j]) for j in range(n)]
+        results = [
+            consensus_step(
+                xi[i],
+                rate[i],
+                DT,
+                [Neighbour(*sent[j][:2], DT, sent[j][2]) for j in nbrs[i]],
+                leader if i == 0 else None,
+                KAPPA,
+                accel[i],
+                weights[1],
+            )
+            for i in range(n)
+        ]
+        xi = [r.xi for r in results]
+        rate = [r.xi_rate for r in results]
+        accel = [r.xi_accel for r in results]
+        worst = max(worst, max(abs(float(x[0]) - reference(t)[0]) for x in xi))
+    return worst
+
+
+def test_the_default_weights_follow_a_stopping_leader_closely() -> None:
+    # One Jacobi step of the rate average per tick makes the estimates trail a leader whose
+    # rate changes; a heavier leader term and a lighter self term shorten the trail.
+    ours, report = lag_through_a_stop(WEIGHTS), lag_through_a_stop(REPORT_WEIGHTS)
+    assert ours < 0.4 * report
+    assert ours < 0.004
 
 
 # ---- angle wrapping ----
