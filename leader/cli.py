@@ -76,6 +76,7 @@ def leader(
     if describe_only:
         typer.echo(json.dumps(describe(plan)))
         return
+    from leader.avoid import AvoidRule
     from leader.pace import PaceRule
     from leader.runtime import LeaderRuntime
     from swarm.bus import open_bus
@@ -99,6 +100,11 @@ def leader(
                 if lead.hold_for_poses
                 else None
             )
+            avoid = (
+                AvoidRule.for_robots(cfg.safety.min_distance_m, cfg.limits.max_wheel_speed_mps)
+                if lead.avoid_dead_robots
+                else None
+            )
             runtime = LeaderRuntime(
                 b,
                 Keys(cfg.name),
@@ -107,6 +113,7 @@ def leader(
                 hz,
                 wait_for_robots=wait_for_robots,
                 pace=pace,
+                avoid=avoid,
             )
             await runtime.run(stop)
         finally:

@@ -4,7 +4,8 @@ The trajectory clock starts when every robot of the swarm is alive (liveliness),
 moving formation does not run away while agents are still booting, and, when the plan asks
 for it, once they are in their slots (leader.gather); until then xi_d(0) is published,
 which lets agents converge on the start of the trajectory. Once running, the trajectory
-waits (leader.pace) while a robot has no fresh pose.
+waits (leader.pace) while a robot has no fresh pose, and its scale is re-planned around
+robots whose agent died in place (leader.avoid).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import asyncio
 import math
 import time
 
+from leader.avoid import Avoider, AvoidRule, scaled
 from leader.gather import GatherGate, assign_slots, slot_errors
 from leader.pace import Pace, PaceRule, blind_robots
 from leader.reference import Plan
@@ -24,6 +26,7 @@ from swarm.ticker import Ticker
 FORMATION_PERIOD_S = 0.5
 STATUS_PERIOD_S = 1.0
 POSE_FRESH_S = 0.5  # an older pose does not show a robot in its slot
+OBSTACLE_FORGET_S = 5.0  # a dead robot unseen this long was carried away
 
 
 class LeaderRuntime:
@@ -37,6 +40,7 @@ class LeaderRuntime:
         wait_for_robots: bool = True,
         name: str = "leader",
         pace: PaceRule | None = None,
+        avoid: AvoidRule | None = None,
     ) -> None:
         self.bus = bus
         self.keys = keys
@@ -65,6 +69,9 @@ class LeaderRuntime:
         # spares the router and the cores (an 8-robot crossing on 2 cores needs them).
         self.pace = Pace(pace) if pace is not None and plan.steady_after_s is not None else None
         self._poses: Subscription | None = None
+        # Re-planning around dead robots reads the poses the pace reads: moving plans only.
+        self.avoider = Avoider(avoid) if avoid is not None and self.pace is not None else None
+        self.dead: set[str] = set()  # robots whose agent left after the start
         self.holding_for: list[str] = []
         self._last_tick: float | None = None
         self.started_stamp: float | None = None  # wall clock at the trajectory's start
@@ -81,8 +88,11 @@ class LeaderRuntime:
         who = self.keys.last_chunk(key)
         if alive:
             self.alive.add(who)
+            self.dead.discard(who)
         else:
             self.alive.discard(who)
+            if self.started and who in self.robots:
+                self.dead.add(who)
 
     @property
     def started(self) -> bool:
@@ -125,16 +135,21 @@ class LeaderRuntime:
         t = self._trajectory_time(now, dt)
         sample = self.plan.reference.sample(t)
         rate, accel = sample.xi_rate, sample.xi_accel
+        xi = sample.xi
         if self.t0 is None:
             rate = accel = (0.0, 0.0, 0.0, 0.0)
         elif self.pace is not None:
             rate, accel = self.pace.scale(rate, accel)
+        if self.avoider is not None and self.t0 is not None:
+            if self.avoider.due(now):
+                self._replan(now, t)
+            xi, rate, accel = scaled(xi, rate, accel, self.avoider.ramp, now)
         self.seq += 1
         msg = LeaderState(
             seq=self.seq,
             stamp=time.time(),
             formation=self.plan.name,
-            xi=(sample.xi[0], sample.xi[1], wrap_angle(sample.xi[2]), sample.xi[3]),
+            xi=(xi[0], xi[1], wrap_angle(xi[2]), xi[3]),
             xi_rate=rate,
             xi_accel=accel,
         )
@@ -155,14 +170,27 @@ class LeaderRuntime:
             status = Status(source=self.name, role="leader", stamp=time.time(), fields=fields)
             self.bus.put(self.keys.status(self.name), encode(status))
 
+    def _replan(self, now: float, tau: float) -> None:
+        assert self.avoider is not None
+        obstacles = {
+            r: (p[0], p[1])
+            for r, p in self.positions.items()
+            if r in self.dead and now - p[2] <= OBSTACLE_FORGET_S
+        }
+        survivors = {r: o for r, o in self.offsets.items() if r not in self.dead}
+        reference = self.plan.reference
+        self.avoider.update(now, tau, lambda x: reference.sample(x).xi, survivors, obstacles)
+
     def _trajectory_time(self, now: float, dt: float) -> float:
         if self.t0 is None:
             return 0.0
         if self.pace is None:
             return now - self.t0
-        ages = {r: now - p[2] for r, p in self.positions.items()}
+        # A dead robot's stopped body holds nobody: the others go on without it.
+        ages = {r: now - p[2] for r, p in self.positions.items() if r not in self.dead}
         self.holding_for = blind_robots(ages, self.pace.rule)
-        return self.pace.advance(dt, bool(self.holding_for))
+        waiting = self.avoider is not None and self.avoider.hold
+        return self.pace.advance(dt, bool(self.holding_for) or waiting)
 
     def _start_fields(self, now: float) -> dict[str, float | int | bool | str]:
         fields: dict[str, float | int | bool | str] = {}
@@ -170,6 +198,13 @@ class LeaderRuntime:
             fields["pace"] = round(self.pace.pace, 3)
             fields["held_s"] = round(self.pace.held_s, 3)
             fields["holding_for"] = ",".join(self.holding_for)
+        if self.avoider is not None:
+            fields["dead"] = ",".join(sorted(self.dead))
+            fields["scale_factor"] = round(self.avoider.ramp.factor(now), 3)
+            fields["avoid_hold"] = self.avoider.hold
+            fields["blocked_by"] = ",".join(self.avoider.blocked_by)
+            if math.isfinite(self.avoider.clearance_m):
+                fields["dead_clearance_m"] = round(self.avoider.clearance_m, 3)
         if self.started_stamp is not None:
             fields["started_stamp"] = self.started_stamp
         if self.gate is not None:

@@ -510,7 +510,9 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
                     # Gathering and holds for blind robots delay the plan: run it to its end.
                     held = leader_status.get("held_s", 0.0)
                     late = float(held) if isinstance(held, int | float) else 0.0
-                    t_end = max(t_end, started + duration + late)
+                    # A reference held for good (blocked by a dead robot) must not keep the
+                    # run going for ever: at most twice the plan's length.
+                    t_end = max(t_end, started + duration + min(late, duration))
             dead = [c for c in children if not c.alive() and c.name not in killed]
             if dead:
                 raise SimError(f"{dead[0].name} died during the run:\n{dead[0].tail()}")

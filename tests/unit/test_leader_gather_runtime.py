@@ -7,12 +7,13 @@ import asyncio
 import numpy as np
 import pytest
 
+from leader.avoid import AvoidRule
 from leader.catalog import resolve
 from leader.pace import PaceRule
 from leader.runtime import LeaderRuntime
 from swarm.bus import MemoryBus
 from swarm.geometry import formation_points
-from swarm.protocol import Formation, Keys, decode
+from swarm.protocol import Formation, Keys, LeaderState, decode
 
 ROBOTS = ["tb3_1", "tb3_2", "tb3_3", "tb3_4"]
 KEYS = Keys("t")
@@ -133,3 +134,40 @@ def test_a_static_plan_is_not_paced() -> None:
     plan = resolve("f1-circle", ROBOTS)
     rt = LeaderRuntime(MemoryBus(), KEYS, plan, ROBOTS, 20.0, pace=PaceRule())
     assert rt.pace is None
+
+
+def test_a_robot_that_dies_on_the_ring_is_not_waited_for_and_the_ring_widens_round_it() -> None:
+    async def main() -> None:
+        bus = MemoryBus()
+        states: list[LeaderState] = []
+        bus.subscribe(KEYS.leader_state, lambda k, p: states.append(decode(p, LeaderState)))
+        plan = resolve("f4-rotating-circle", ROBOTS)  # a turning ring: slots sweep the floor
+        rt = LeaderRuntime(
+            bus, KEYS, plan, ROBOTS, 20.0, wait_for_robots=False, pace=PaceRule(), avoid=AvoidRule()
+        )
+        for r in ROBOTS:
+            rt._on_alive(KEYS.alive(r), True)
+        xi0 = plan.reference.sample(0.0).xi
+        slots = {r: tuple(formation_points(xi0, np.array([plan.offsets[r]]))[0]) for r in ROBOTS}
+        dead = ROBOTS[0]
+        now = 0.0
+        while now < 12.0:
+            if rt.started and not rt.dead:
+                rt._on_alive(KEYS.alive(dead), False)  # its agent dies; the body stays in view
+                assert rt.dead == {dead}
+            for r in ROBOTS:
+                # Everyone on their starting slots is good enough here: only the dead body's
+                # position matters to the re-planning, and every pose is fresh.
+                rt.positions[r] = (slots[r][0], slots[r][1], now)
+            rt.tick(now)
+            await asyncio.sleep(0)
+            now += 0.05
+        assert rt.started and rt.holding_for == []  # the dead robot's pose holds nobody
+        assert rt.avoider is not None and rt.avoider.ramp.k_to != 1.0
+        assert rt.avoider.clearance_m >= AvoidRule().clearance_m
+        # The published scale follows the ramp, and its rate carries the ramp's derivative.
+        assert states[-1].xi[3] == pytest.approx(xi0[3] * rt.avoider.ramp.factor(now - 0.05))
+        assert any(abs(s.xi_rate[3]) > 0 for s in states)
+        await bus.close()
+
+    asyncio.run(main())
