@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 from pathlib import Path
 from typing import Annotated
 
@@ -10,6 +11,7 @@ import typer
 
 from swarm.config import ConfigError, load_config, parse_config
 from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
+from swarm.protocol import Keys
 
 
 def agent(
@@ -39,6 +41,11 @@ def agent(
         me = cfg.robot(robot)
         factory = load_driver(driver or me.driver)
         profile = parse_bus(bus)
+        hz = cfg.safety.others_pose_rate_hz
+        if hz > 0:
+            keys = Keys(cfg.name)
+            others = tuple((keys.pose(r), hz) for r in cfg.robot_names if r != robot)
+            profile = dataclasses.replace(profile, downsample=profile.downsample + others)
     except (ConfigError, DriverError, ValueError) as exc:
         typer.echo(f"agent: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -48,7 +55,6 @@ def agent(
 
     from agent.runtime import AgentRuntime
     from swarm.bus import Bus, FaultyBus, open_bus
-    from swarm.protocol import Keys
 
     async def main(stop: asyncio.Event) -> None:
         b: Bus = await open_bus(profile)

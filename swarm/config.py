@@ -183,6 +183,11 @@ class SafetySection(_Section):
     escape_angle_deg: Annotated[float, Field(gt=0, lt=180)] = 80.0
     obstacle_memory_s: Positive = 5.0
     velocity_window_s: Positive = 0.1
+    # Other robots' poses reach an agent at most this often (Zenoh ingress downsampling; its
+    # own pose always at the full mocap rate); 0 lets every one through. 75 Hz passes every
+    # second frame of a 120 Hz stream: with 8 robots each agent then handles 540 poses a
+    # second instead of 960, which is what decides whether 8 agents fit on 2 cores.
+    others_pose_rate_hz: NonNegative = 75.0
 
     @model_validator(mode="after")
     def _range(self) -> SafetySection:

@@ -29,6 +29,9 @@ class BusProfile:
     # process that publishes bursts (the mocap bridge: one put per robot per frame) is
     # faster with it off, as Zenoh then batches the burst into fewer writes.
     express: bool = True
+    # (key, Hz): samples of `key` reach this process at most that often; Zenoh drops the
+    # rest before they reach Python (its ingress downsampling, one rule per key).
+    downsample: tuple[tuple[str, float], ...] = ()
     config_file: Path | None = None
     extra: dict[str, str] = field(default_factory=dict)
 
@@ -96,5 +99,9 @@ class BusProfile:
                 items.append(("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"])))
         items.append(("transport/link/tx/lease", str(self.lease_ms)))
         items.append(("timestamping/enabled", json.dumps(self.timestamping)))
+        if self.downsample:
+            rules = [{"key_expr": key, "freq": hz} for key, hz in self.downsample]
+            item = {"id": "ingress", "flows": ["ingress"], "messages": ["put"], "rules": rules}
+            items.append(("downsampling", json.dumps([item])))
         items.extend(self.extra.items())
         return items

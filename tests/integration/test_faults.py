@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from simrun import config_without_safety, run_sim
+from simrun import run_sim
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -21,29 +21,34 @@ def read_trace(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return data[:, 0], {h: data[:, i] for i, h in enumerate(rows[0])}
 
 
-def test_killing_the_informed_agent_fails_over(tmp_path: Path) -> None:
-    # tb3_1 is the only informed robot of the default ring; its neighbours take over. The
-    # safety filter is off here: the dead robot's body stays on the rotating circle, and
-    # with the filter on the survivors (rightly) refuse to drive through it, which would
-    # measure the obstacle, not the failover (docs/faults.md).
-    config = config_without_safety(tmp_path)
+def test_killing_the_informed_agent_fails_over_and_the_ring_goes_round_its_body(
+    tmp_path: Path,
+) -> None:
+    # tb3_1 is f4's only informed robot; its neighbours take over. Its body stays on the
+    # turning circle: the leader widens the ring round it (leader/avoid.py) and the safety
+    # filter is on, so the survivors neither queue behind it nor touch it.
     out = tmp_path / "run"
-    m = run_sim(
-        out,
-        "--config",
-        str(config),
-        "--formation",
-        "rotating-circle",
-        "--duration",
-        "30",
-        "--kill",
-        "tb3_1@12",
-    )
+    m = run_sim(out, "--formation", "f4", "--duration", "50", "--kill", "tb3_1@28", "--seed", "5")
+    assert m["gather"]["started_at_s"] < 20.0  # turning well before the kill
     faults = m["faults"]
     assert faults["events"][0]["target"] == "tb3_1"
     assert faults["survivors"] == ["tb3_2", "tb3_3", "tb3_4"]
     assert faults["survivors_max_error_5s_after_m"] <= 0.05
     assert faults["recovery_time_s"] is not None and faults["recovery_time_s"] <= 5.0
+    assert m["summary"]["collisions"] == 0
+    t, col = read_trace(out / "trace.csv")
+    after = t > faults["events"][0]["t"] + 1.0
+    body = np.array([col["tb3_1_x"][after][-1], col["tb3_1_y"][after][-1]])
+    centre = np.array([0.0, -0.5])  # f4 turns about (0, -0.5)
+    body_angle = math.atan2(body[1] - centre[1], body[0] - centre[0])
+    passed = []
+    for r in ("tb3_2", "tb3_3", "tb3_4"):
+        x, y = col[f"{r}_x"][after], col[f"{r}_y"][after]
+        gap = np.hypot(x - body[0], y - body[1])
+        assert gap.min() >= 0.22, f"{r} came within {gap.min():.3f} m of the dead robot"
+        off = np.angle(np.exp(1j * (np.arctan2(y - centre[1], x - centre[0]) - body_angle)))
+        passed.append(float(np.abs(off).min()))
+    assert min(passed) < 0.1, "no survivor went past the body: the test did not test it"
 
 
 def test_killing_the_leader_holds_the_shape_and_stops_smoothly(tmp_path: Path) -> None:

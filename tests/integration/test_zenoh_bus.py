@@ -49,6 +49,32 @@ def test_pubsub_and_liveliness_over_a_router(router_port: int) -> None:
     asyncio.run(main())
 
 
+def test_a_downsampled_key_is_thinned_before_it_reaches_python(router_port: int) -> None:
+    async def main() -> None:
+        a = await open_bus(BusProfile.local(router_port))
+        b = await open_bus(
+            BusProfile(connect=(f"tcp/127.0.0.1:{router_port}",), downsample=(("d/other", 10.0),))
+        )
+        mine: list[bytes] = []
+        other: list[bytes] = []
+        b.subscribe("d/mine", lambda k, p: mine.append(p))
+        b.subscribe("d/other", lambda k, p: other.append(p))
+        await _wait(lambda: (a.put("d/mine", b"warm") or True) and bool(mine))
+        start = time.monotonic()
+        for i in range(100):  # 100 Hz for about a second
+            a.put("d/mine", bytes([i]))
+            a.put("d/other", bytes([i]))
+            await asyncio.sleep(0.01)
+        await _wait(lambda: len([p for p in mine if p != b"warm"]) == 100)
+        spent = time.monotonic() - start
+        assert 1 <= len(other) <= 10 * spent + 2  # at most 10 Hz got through
+        assert other[-1][0] > 80  # and they are spread over the burst, newest included
+        await a.close()
+        await b.close()
+
+    asyncio.run(main())
+
+
 def test_a_failing_handler_is_counted_and_delivery_goes_on(router_port: int) -> None:
     async def main() -> None:
         a = await open_bus(BusProfile.local(router_port))
