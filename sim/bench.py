@@ -68,7 +68,8 @@ def _row(formation: str, variant: str, m: dict[str, Any]) -> str:
     s = m["summary"]
 
     def f(x: Any, digits: int = 3) -> str:
-        return "-" if x is None else f"{x:.{digits}f}"
+        # + 0.0 turns a -0.0 (a settle time a hair before the window) into 0.0.
+        return "-" if x is None else f"{round(x, digits) + 0.0:.{digits}f}"
 
     return (
         f"| {formation} | {variant} | {f(s['rms_error_m'])} | {f(s['steady_max_error_m'])} | "
