@@ -183,11 +183,11 @@ class SafetySection(_Section):
     escape_angle_deg: Annotated[float, Field(gt=0, lt=180)] = 80.0
     obstacle_memory_s: Positive = 5.0
     velocity_window_s: Positive = 0.1
-    # Other robots' poses reach an agent at most this often (Zenoh ingress downsampling; its
-    # own pose always at the full mocap rate); 0 lets every one through. 75 Hz passes every
-    # second frame of a 120 Hz stream: with 8 robots each agent then handles 540 poses a
-    # second instead of 960, which is what decides whether 8 agents fit on 2 cores.
-    others_pose_rate_hz: NonNegative = 75.0
+    # If > 0, other robots' poses reach an agent at most this often (Zenoh ingress
+    # downsampling; its own pose always at the full mocap rate). Off by default: measured on
+    # 2 shared cores at 120 Hz with 8 robots, 75 Hz removed the overload collisions but the
+    # crossing's knot then took longer to untie, once not within 70 s (docs/faults.md).
+    others_pose_rate_hz: NonNegative = 0.0
 
     @model_validator(mode="after")
     def _range(self) -> SafetySection:
