@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from leader.avoid import Avoider, AvoidRule, ScaleRamp, plan_around, scaled
+from leader.avoid import Avoider, AvoidRule, ScaleRamp, XiAt, plan_around, scaled
 from swarm.geometry import formation_points
 
 RULE = AvoidRule.for_robots(0.22, 0.21)  # as `swarm leader` makes it for the Burger
@@ -22,7 +23,15 @@ def ring_at(tau: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, OMEGA * tau, 1.0)
 
 
-def slot_paths(xi_at, offsets, ramp: ScaleRamp, now: float, tau: float, moving: bool):  # type: ignore[no-untyped-def]
+def slot_paths(
+    xi_at: XiAt,
+    offsets: Mapping[str, tuple[float, float]],
+    ramp: ScaleRamp,
+    now: float,
+    tau: float,
+    moving: bool,
+) -> np.ndarray:
+    """The slots every 50 ms for 30 s: the trajectory running on, or waiting at tau."""
     off = np.array(list(offsets.values()))
     out = []
     for a in np.arange(0.0, 30.0, 0.05):
