@@ -118,7 +118,6 @@ class AgentRuntime:
         self.xi_rate = np.zeros(4)
         self._xi_at = 0.0  # loop time the estimate refers to
         self.xi_accel = np.zeros(4)
-        self._heard = "alone"  # where the last estimate came from: informed, consensus, alone
         self.tracker_state = TrackerState()
         self.command = (0.0, 0.0)
         self.mode = "starting"
@@ -295,8 +294,8 @@ class AgentRuntime:
             out.append(Other(who, m.x, m.y, m.yaw, velocity, cooperative))
         return out
 
-    def _update_estimate(self, now: float) -> None:
-        """One consensus step (eqs. 3.35/3.36) for the formation state, to `now`."""
+    def _update_estimate(self, now: float) -> str:
+        """One consensus step (eqs. 3.35/3.36) to `now`; whom it heard: the mode to report."""
         assert self.xi is not None
         neighbours = self._neighbour_inputs(now)
         leader = self._leader_input(now)
@@ -314,7 +313,7 @@ class AgentRuntime:
         )
         self.xi, self.xi_rate = result.xi, result.xi_rate
         self.xi_accel = result.xi_accel if leader is not None or neighbours else np.zeros(4)
-        self._heard = "informed" if leader is not None else ("consensus" if neighbours else "alone")
+        return "informed" if leader is not None else ("consensus" if neighbours else "alone")
 
     def tick(self, now: float) -> None:
         estimate = self.pose_filter.estimate(now)
@@ -322,13 +321,14 @@ class AgentRuntime:
         if self.xi is None and estimate.usable and self.offset is not None:
             self.xi = frame_for(estimate.pose(), self.offset)
             self._xi_at = now
+        heard = "alone"
         if self.xi is not None:
             # The formation state does not depend on the robot's own pose: a blind robot keeps
             # estimating and relaying it, so it never cuts its neighbours' path to the leader,
             # and it resumes from a current estimate. Frozen instead, it would resume by
             # carrying a stale rate and accel over the whole gap (after a 1 s blackout in f4,
             # the decelerating reference's accel put every estimate 3 cm behind).
-            self._update_estimate(now)
+            heard = self._update_estimate(now)
         if not estimate.usable:
             why = (
                 "no pose yet"
@@ -397,7 +397,7 @@ class AgentRuntime:
         else:
             v, w = accel_limited(v, w)
         self.command = (v, w)
-        self.mode = self._heard
+        self.mode = heard
         self.stop_reason = ""
         self.driver.send(v, w)
         self.pose_filter.command(v, w, now)

@@ -31,7 +31,7 @@ import tomli_w
 import zenoh
 
 from sim.natnet_mocap import NatNetEmitter
-from swarm.bus import BusProfile, open_bus
+from swarm.bus import BusProfile, open_bus, zenoh_config
 from swarm.config import default_config
 from swarm.protocol import Keys, Status, decode
 
@@ -97,10 +97,7 @@ async def measure(router: int, data_port: int, seconds: float, bodies: int, rate
     bus.subscribe(keys.pose("*"), on_pose)
     # The same poses in a plain callback on Zenoh's thread: record and return, nothing else.
     arrivals: list[tuple[float, bytes]] = []
-    conf = zenoh.Config()
-    for key, value in BusProfile.local(router).json5_items():
-        conf.insert_json5(key, value)
-    probe = zenoh.open(conf)
+    probe = zenoh.open(zenoh_config(BusProfile.local(router)))
 
     def on_sample(sample: zenoh.Sample) -> None:
         arrivals.append((time.perf_counter(), sample.payload.to_bytes()))

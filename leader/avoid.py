@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm.geometry import FloatArray
+from swarm.geometry import FloatArray, formation_points
 
 Vec4 = tuple[float, float, float, float]
 XiAt = Callable[[float], Vec4]  # xi_d at a trajectory time
@@ -67,8 +67,7 @@ class ScaleRamp:
         return min(max((t - self.start_s) / self.ramp_s, 0.0), 1.0)
 
     def factor(self, t: float) -> float:
-        u = self._u(t)
-        return self.k_from + (self.k_to - self.k_from) * u * u * (3.0 - 2.0 * u)
+        return float(self.factors(np.asarray(t)))
 
     def rate(self, t: float) -> float:
         u = self._u(t)
@@ -108,14 +107,11 @@ class Decision:
 
 
 class Avoider:
-    """Keeps the chosen scale ramp and re-checks it against the dead robots' positions."""
+    """Keeps the chosen plan and re-checks it against the dead robots' positions."""
 
     def __init__(self, rule: AvoidRule) -> None:
         self.rule = rule
-        self.ramp = ScaleRamp()
-        self.hold = False
-        self.blocked_by: tuple[str, ...] = ()
-        self.clearance_m = float("inf")
+        self.decision = Decision(ScaleRamp(), False)
         self._next_check = 0.0
 
     def due(self, now: float) -> bool:
@@ -131,10 +127,10 @@ class Avoider:
     ) -> Decision:
         """Re-plan at wall time `now` and trajectory time `tau`; survivors' `offsets`."""
         self._next_check = now + self.rule.check_s
-        decision = plan_around(now, tau, xi_at, offsets, obstacles, self.ramp, self.rule)
-        self.ramp, self.hold = decision.ramp, decision.hold
-        self.blocked_by, self.clearance_m = decision.blocked_by, decision.clearance_m
-        return decision
+        self.decision = plan_around(
+            now, tau, xi_at, offsets, obstacles, self.decision.ramp, self.rule
+        )
+        return self.decision
 
 
 def plan_around(
@@ -198,16 +194,9 @@ class _Frames:
 
     def __init__(self, xi_at: XiAt, taus: FloatArray, offsets: FloatArray) -> None:
         xis = np.array([xi_at(float(t)) for t in taus], dtype=np.float64)
-        c, s = np.cos(xis[:, 2]), np.sin(xis[:, 2])
-        rotated = np.stack(
-            [
-                c[:, None] * offsets[None, :, 0] - s[:, None] * offsets[None, :, 1],
-                s[:, None] * offsets[None, :, 0] + c[:, None] * offsets[None, :, 1],
-            ],
-            axis=-1,
-        )
         self.centre = xis[:, None, :2]
-        self.spread = xis[:, 3, None, None] * rotated  # slot minus centre at k = 1
+        # Slot minus centre at k = 1: eq. 3.37 about the origin.
+        self.spread = np.array([formation_points((0.0, 0.0, x[2], x[3]), offsets) for x in xis])
 
     def clearance(self, factors: FloatArray, obstacles: FloatArray, rule: AvoidRule) -> float:
         """Least distance from a survivor's slot to a dead robot, with the scale times k.

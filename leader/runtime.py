@@ -143,7 +143,7 @@ class LeaderRuntime:
         if self.avoider is not None and self.t0 is not None:
             if self.avoider.due(now):
                 self._replan(now, t)
-            xi, rate, accel = scaled(xi, rate, accel, self.avoider.ramp, now)
+            xi, rate, accel = scaled(xi, rate, accel, self.avoider.decision.ramp, now)
         self.seq += 1
         msg = LeaderState(
             seq=self.seq,
@@ -189,7 +189,7 @@ class LeaderRuntime:
         # A dead robot's stopped body holds nobody: the others go on without it.
         ages = {r: now - p[2] for r, p in self.positions.items() if r not in self.dead}
         self.holding_for = blind_robots(ages, self.pace.rule)
-        waiting = self.avoider is not None and self.avoider.hold
+        waiting = self.avoider is not None and self.avoider.decision.hold
         return self.pace.advance(dt, bool(self.holding_for) or waiting)
 
     def _start_fields(self, now: float) -> dict[str, float | int | bool | str]:
@@ -200,11 +200,12 @@ class LeaderRuntime:
             fields["holding_for"] = ",".join(self.holding_for)
         if self.avoider is not None:
             fields["dead"] = ",".join(sorted(self.dead))
-            fields["scale_factor"] = round(self.avoider.ramp.factor(now), 3)
-            fields["avoid_hold"] = self.avoider.hold
-            fields["blocked_by"] = ",".join(self.avoider.blocked_by)
-            if math.isfinite(self.avoider.clearance_m):
-                fields["dead_clearance_m"] = round(self.avoider.clearance_m, 3)
+            d = self.avoider.decision
+            fields["scale_factor"] = round(d.ramp.factor(now), 3)
+            fields["avoid_hold"] = d.hold
+            fields["blocked_by"] = ",".join(d.blocked_by)
+            if math.isfinite(d.clearance_m):
+                fields["dead_clearance_m"] = round(d.clearance_m, 3)
         if self.started_stamp is not None:
             fields["started_stamp"] = self.started_stamp
         if self.gate is not None:

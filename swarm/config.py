@@ -203,10 +203,10 @@ class LeaderSection(_Section):
     hold_after_s: NonNegative = 0.1
     hold_ramp_s: Positive = 0.4
     hold_give_up_s: Positive = 5.0
+    hold_resume_s: Positive = 1.0
     # Re-plan the scale around robots whose agent died in place (leader/avoid.py); it needs
     # the poses that hold_for_poses reads, and is off when that is.
     avoid_dead_robots: bool = True
-    hold_resume_s: Positive = 1.0
 
 
 class WorldSection(_Section):

@@ -9,7 +9,7 @@ from swarm.bus._base import Bus, Handler, LivelinessHandler, Subscription, Token
 from swarm.bus._faults import FaultyBus
 from swarm.bus._memory import MemoryBus, MemoryHub
 from swarm.bus._profiles import BusProfile
-from swarm.bus._zenoh import ZenohBus, open_bus, run_router
+from swarm.bus._zenoh import ZenohBus, open_bus, run_router, zenoh_config
 
 __all__ = [
     "Bus",
@@ -25,4 +25,5 @@ __all__ = [
     "key_matches",
     "open_bus",
     "run_router",
+    "zenoh_config",
 ]

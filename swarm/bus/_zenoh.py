@@ -33,7 +33,8 @@ log = logging.getLogger(__name__)
 INBOX_LIMIT = 100_000
 
 
-def _config(profile: BusProfile) -> zenoh.Config:
+def zenoh_config(profile: BusProfile) -> zenoh.Config:
+    """The Zenoh configuration of a profile (for probes that need a raw session)."""
     conf = (
         zenoh.Config.from_file(str(profile.config_file))
         if profile.config_file is not None
@@ -190,13 +191,13 @@ class ZenohBus:
 async def open_bus(profile: BusProfile) -> ZenohBus:
     """Open a session for this profile without blocking the loop while it connects."""
     loop = asyncio.get_running_loop()
-    session = await loop.run_in_executor(None, zenoh.open, _config(profile))
+    session = await loop.run_in_executor(None, zenoh.open, zenoh_config(profile))
     return ZenohBus(session, loop, profile.express)
 
 
 def run_router(profile: BusProfile, stop: threading.Event) -> None:
     """Run a Zenoh router in this process until `stop` is set (blocking)."""
-    session = zenoh.open(_config(profile))
+    session = zenoh.open(zenoh_config(profile))
     try:
         stop.wait()
     finally:

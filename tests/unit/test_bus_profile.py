@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import json
 
-import zenoh
-
-from swarm.bus import BusProfile
+from swarm.bus import BusProfile, zenoh_config
 
 
 def test_downsampled_keys_become_one_ingress_rule_each_and_zenoh_accepts_them() -> None:
@@ -22,7 +20,5 @@ def test_downsampled_keys_become_one_ingress_rule_each_and_zenoh_accepts_them() 
         {"key_expr": "s/pose/b", "freq": 75.0},
         {"key_expr": "s/pose/c", "freq": 75.0},
     ]
-    conf = zenoh.Config()
-    for key, value in thinned.json5_items():
-        conf.insert_json5(key, value)  # raises on a key or shape this Zenoh does not know
+    conf = zenoh_config(thinned)  # raises on a key or shape this Zenoh does not know
     assert json.loads(conf.get_json("downsampling"))[0]["rules"][1]["key_expr"] == "s/pose/c"

@@ -42,6 +42,36 @@ class Run:
     max_theta_excursion: float  # largest |wrap(theta_i - theta_ref)| seen, for short-way checks
 
 
+State = tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]  # xi, rate, accel
+
+
+def tick_all(
+    state: State,
+    nbrs: list[list[int]],
+    leader: Neighbour,
+    informed: int | None,
+    weights: tuple[float, float],
+    elapsed: float = DT,
+    heard: bool = True,
+) -> State:
+    """Every agent's `consensus_step` at once, each hearing its neighbours' last tick."""
+    xi, rate, accel = state
+    results = [
+        consensus_step(
+            xi[i],
+            rate[i],
+            elapsed,
+            [Neighbour(xi[j], rate[j], DT, accel[j]) for j in nbrs[i]] if heard else [],
+            leader if i == informed else None,
+            KAPPA,
+            accel[i],
+            weights[1],
+        )
+        for i in range(len(xi))
+    ]
+    return [r.xi for r in results], [r.xi_rate for r in results], [r.xi_accel for r in results]
+
+
 def simulate(
     n: int,
     edges: list[tuple[int, int]],
@@ -61,7 +91,6 @@ def simulate(
     xi = [np.array(x, dtype=np.float64) for x in xi0]
     rate = [np.zeros(4) for _ in range(n)]
     accel = [np.zeros(4) for _ in range(n)]
-    published: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
     excursion = 0.0
     err = math.inf
     inside_since: float | None = None
@@ -75,27 +104,10 @@ def simulate(
             accel_d,
             weights[0],
         )
-        results = []
-        for i in range(n):
-            heard = []
-            if published is not None:
-                heard = [Neighbour(x, r, DT, a) for x, r, a in (published[j] for j in nbrs[i])]
-            results.append(
-                consensus_step(
-                    xi[i],
-                    rate[i],
-                    DT if k else 0.0,
-                    heard,
-                    leader if i == informed else None,
-                    KAPPA,
-                    accel[i],
-                    weights[1],
-                )
-            )
-        xi = [r.xi for r in results]
-        rate = [r.xi_rate for r in results]
-        accel = [r.xi_accel for r in results]
-        published = [(r.xi.copy(), r.xi_rate.copy(), r.xi_accel.copy()) for r in results]
+        # The first tick hears no neighbour yet: nothing has been published.
+        xi, rate, accel = tick_all(
+            (xi, rate, accel), nbrs, leader, informed, weights, DT if k else 0.0, heard=k > 0
+        )
         for x in xi:
             excursion = max(excursion, abs(math.remainder(float(x[THETA]) - theta_ref, math.tau)))
         if informed is None:  # leaderless: agreement among the agents
@@ -262,9 +274,11 @@ def lag_through_a_stop(weights: tuple[float, float]) -> float:
         x = speed * stop_at + speed * s - 0.5 * decel * s * s
         return x, speed - decel * s, (-decel if t - stop_at < ramp else 0.0)
 
-    xi = [np.array([0.0, 0.0, 0.0, 1.0]) for _ in range(n)]
-    rate = [np.array([speed, 0.0, 0.0, 0.0]) for _ in range(n)]
-    accel = [ZERO.copy() for _ in range(n)]
+    state: State = (
+        [np.array([0.0, 0.0, 0.0, 1.0]) for _ in range(n)],
+        [np.array([speed, 0.0, 0.0, 0.0]) for _ in range(n)],
+        [ZERO.copy() for _ in range(n)],
+    )
     worst = 0.0
     for k in range(1, int(3.0 / DT)):
         t = k * DT
@@ -276,23 +290,8 @@ def lag_through_a_stop(weights: tuple[float, float]) -> float:
             np.array([a_d, 0, 0, 0]),
             weights[0],
         )
-        sent = [(xi[j], rate[j], accel[j]) for j in range(n)]
-        results = [
-            consensus_step(
-                xi[i],
-                rate[i],
-                DT,
-                [Neighbour(*sent[j][:2], DT, sent[j][2]) for j in nbrs[i]],
-                leader if i == 0 else None,
-                KAPPA,
-                accel[i],
-                weights[1],
-            )
-            for i in range(n)
-        ]
-        xi = [r.xi for r in results]
-        rate = [r.xi_rate for r in results]
-        accel = [r.xi_accel for r in results]
+        state = tick_all(state, nbrs, leader, 0, weights)
+        xi = state[0]
         worst = max(worst, max(abs(float(x[0]) - reference(t)[0]) for x in xi))
     return worst
 

@@ -163,10 +163,12 @@ def test_a_robot_that_dies_on_the_ring_is_not_waited_for_and_the_ring_widens_rou
             await asyncio.sleep(0)
             now += 0.05
         assert rt.started and rt.holding_for == []  # the dead robot's pose holds nobody
-        assert rt.avoider is not None and rt.avoider.ramp.k_to != 1.0
-        assert rt.avoider.clearance_m >= AvoidRule().clearance_m
+        assert rt.avoider is not None
+        plan_now = rt.avoider.decision
+        assert plan_now.ramp.k_to != 1.0
+        assert plan_now.clearance_m >= AvoidRule().clearance_m
         # The published scale follows the ramp, and its rate carries the ramp's derivative.
-        assert states[-1].xi[3] == pytest.approx(xi0[3] * rt.avoider.ramp.factor(now - 0.05))
+        assert states[-1].xi[3] == pytest.approx(xi0[3] * plan_now.ramp.factor(now - 0.05))
         assert any(abs(s.xi_rate[3]) > 0 for s in states)
         await bus.close()
 
