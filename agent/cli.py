@@ -43,9 +43,10 @@ def agent(
         profile = parse_bus(bus)
         hz = cfg.safety.others_pose_rate_hz
         if hz > 0:
-            keys = Keys(cfg.name)
-            others = tuple((keys.pose(r), hz) for r in cfg.robot_names if r != robot)
-            profile = dataclasses.replace(profile, downsample=profile.downsample + others)
+            # The others come from the pose frames; the agent's own pose also has its own key,
+            # which stays at the full rate.
+            frames = ((Keys(cfg.name).poses("*"), hz),)
+            profile = dataclasses.replace(profile, downsample=profile.downsample + frames)
     except (ConfigError, DriverError, ValueError) as exc:
         typer.echo(f"agent: {exc}", err=True)
         raise typer.Exit(2) from None

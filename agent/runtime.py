@@ -34,12 +34,13 @@ from swarm.protocol import (
     LeaderState,
     Message,
     Pose,
+    PoseFrame,
     ProtocolError,
     Status,
     decode,
     encode,
 )
-from swarm.ticker import Ticker
+from swarm.ticker import Ticker, wall_clock_at
 from tb3_driver.base import Driver
 
 STATUS_PERIOD_S = 0.5
@@ -108,6 +109,7 @@ class AgentRuntime:
         self.stop_reason = ""
 
         self.pose: Received | None = None
+        self._frames_seen: dict[tuple[str, str], int] = {}  # (key kind, robot) -> frame
         self.leader: Received | None = None
         self.states: dict[str, Received] = {}
         self.alive: set[str] = set()
@@ -149,21 +151,44 @@ class AgentRuntime:
         return bool(seq <= old_seq and self._now() - old.at < timeout_s)
 
     def on_pose(self, key: str, payload: bytes) -> None:
-        """Every robot's pose: our own feeds the filter, the others the safety filter."""
+        """Our own pose, on its per-robot key: it feeds the filter."""
         msg = self._decode(key, payload, Pose)
         if msg is None:
             return
-        who = self.keys.last_chunk(key)
-        if msg.robot != who or who not in self.cfg.robot_names:
+        if msg.robot != self.keys.last_chunk(key) or msg.robot != self.robot:
             self.counters.spoofed += 1
             return
-        if not msg.valid:
+        if msg.valid:
+            self._take_pose(msg, "pose")
+
+    def on_frame(self, key: str, payload: bytes) -> None:
+        """A whole frame: every other robot for the safety filter, and our own pose too."""
+        msg = self._decode(key, payload, PoseFrame)
+        if msg is None:
             return
+        names = self.cfg.robot_names
+        for who, (x, y, yaw) in msg.poses.items():
+            if who not in names:
+                self.counters.spoofed += 1
+                continue
+            # The frame was validated as a whole: its entries need no second validation.
+            pose = Pose.model_construct(
+                robot=who, x=x, y=y, yaw=yaw, stamp=msg.stamp, frame=msg.frame, valid=True
+            )
+            self._take_pose(pose, "frame")
+
+    def _take_pose(self, msg: Pose, channel: str) -> None:
+        who = msg.robot
+        if msg.frame > 0:
+            seen = self._frames_seen.get((channel, who), 0)
+            if msg.frame <= seen:
+                self.counters.stale += 1  # not newer than the last one on this key
+                return
+            self._frames_seen[(channel, who)] = msg.frame
         now = self._now()
         old = self.pose if who == self.robot else self.others.get(who)
         if old is not None and isinstance(old.message, Pose) and 0 < msg.frame <= old.message.frame:
-            self.counters.stale += 1
-            return
+            return  # this frame came first by the other key: nothing new
         if who != self.robot:
             self.others[who] = Received(msg, now)
             self.motion.observe(who, msg.x, msg.y, msg.yaw, now)
@@ -415,7 +440,7 @@ class AgentRuntime:
             state = AgentState(
                 robot=self.robot,
                 seq=self.seq,
-                stamp=time.time(),
+                stamp=wall_clock_at(now),
                 xi=tuple(float(x) for x in self.xi),  # type: ignore[arg-type]
                 xi_rate=tuple(float(x) for x in self.xi_rate),  # type: ignore[arg-type]
                 xi_accel=tuple(float(x) for x in self.xi_accel),  # type: ignore[arg-type]
@@ -481,9 +506,11 @@ class AgentRuntime:
         self._started_at = self._now()
         k = self.keys
         subs = [
-            # Every robot's pose: ours for control, the others' for collision avoidance.
-            # Only the newest counts: a loop that fell behind skips the stale ones.
-            self.bus.subscribe(k.pose("*"), self.on_pose, latest=True),
+            # Our pose for control; every robot's, frame by frame, for collision avoidance
+            # (and ours again: whichever arrives first is used). Only the newest counts: a
+            # loop that fell behind skips the stale ones.
+            self.bus.subscribe(k.pose(self.robot), self.on_pose, latest=True),
+            self.bus.subscribe(k.poses("*"), self.on_frame, latest=True),
             self.bus.subscribe(k.leader_formation, self.on_formation),
             self.bus.watch_liveliness(k.alive("*"), self.on_alive),
         ]

@@ -14,9 +14,13 @@ Theory of operation.
   u's direction turns (from the target's acceleration), so on a curved path the heading
   keeps up without error. It may drive backwards when u points behind it (a hysteresis
   band keeps it from dithering between the two), which halves the turning needed from
-  random starts. Near a static target a hold band (enter/exit hysteresis) stops it instead
-  of letting pose noise spin the wheels; inside the exit band but outside the hold, it
-  corrects along its heading only: turning to face an error of a few millimetres would
+  random starts. Near a static target a hold band stops it instead of letting pose noise
+  spin the wheels: inside the exit band it corrects along its heading only, creeping until
+  the error along its heading is under `hold_enter_m`, and then holds until the error
+  leaves the exit band. (It used to hold as soon as the distance was under 4 mm: a noisy
+  estimate dipped under that while the robot was still 4-6 mm out, and there it stayed;
+  creeping to 1 mm along the heading leaves 1-3 mm.) Turning to face an error of a few
+  millimetres would
   swing the heading through a large angle for nothing (f6 from its start poses: a 7 mm
   error turned a robot 90 deg off the way it was about to go, and cost 4 cm at the start of
   the spiral). When such a target starts to accelerate, the robot turns on the spot to face
@@ -36,6 +40,9 @@ from swarm.geometry import DiffDriveLimits, FloatArray, saturate_wheels, wrap_an
 FORWARD_FLIP_COS = -0.2  # flip drive direction only when u is > ~100 deg off the current one
 MOVING_SPEED_MPS = 0.005  # a target slower than this is treated as static for the hold band
 STARTING_ACCEL_MPS2 = 0.002  # a static target accelerating this much is about to move
+# The OpenCR takes speeds in 0.01 m/s steps: a slower creep would round to a standstill short
+# of the slot. At a 50 Hz loop this is 0.2 mm per tick, fine enough to stop within 1 mm.
+HOLD_CREEP_MPS = 0.01
 
 
 @dataclass(frozen=True)
@@ -105,13 +112,14 @@ def track(
         direction = 1 if abs(err_fwd) <= abs(err_back) else -1
         turn = err_fwd if direction == 1 else err_back
         return 0.0, g.k_heading * turn, TrackerState(direction, False)
-    if static and (dist < g.hold_enter_m or (holding and dist < g.hold_exit_m)):
+    if static and holding and dist < g.hold_exit_m:
         return 0.0, 0.0, TrackerState(state.direction, True)
     if static and dist < g.hold_exit_m:
         ahead_m = float(error[0] * math.cos(theta) + error[1] * math.sin(theta))
         if abs(ahead_m) < g.hold_enter_m:
             return 0.0, 0.0, TrackerState(state.direction, True)
-        return g.k_position * ahead_m, 0.0, TrackerState(state.direction, False)
+        creep = math.copysign(max(g.k_position * abs(ahead_m), HOLD_CREEP_MPS), ahead_m)
+        return creep, 0.0, TrackerState(state.direction, False)
     holding = False
 
     u = np.asarray(v_d, dtype=np.float64) + g.k_position * error

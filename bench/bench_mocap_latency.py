@@ -1,15 +1,19 @@
 """Bridge latency, NatNet UDP in -> Zenoh out (target: p99 <= 2 ms).
 
 Run: `python bench/bench_mocap_latency.py [--seconds 15] [--bodies 4,10] [--rate 120]`.
-For each body count it starts a Zenoh router and `swarm mocap` as processes on 127.0.0.1;
-this process streams NatNet 3.0 frames with the sim's emitter and subscribes to the poses.
-A pose's latency runs from just before its frame's `sendto` to its arrival in this process,
-measured twice: in a plain Zenoh callback (the sample is out of the bridge, through the
-router and delivered: "Zenoh out" as a subscriber sees it), and in an asyncio handler behind
-swarm.bus's thread-to-loop hand-off (what an agent's loop sees; the hand-off is the
-subscriber's cost, not the bridge's). Both include the bridge (socket, decode, mapping,
-validation, msgpack, Zenoh put). The bridge's own share (datagram arrival to the frame's
-last put) comes from its status. Writes bench/results/mocap_latency.md.
+For each body count it starts a Zenoh router, `swarm mocap` and a probe as processes on
+127.0.0.1; this process streams NatNet 3.0 frames with the sim's emitter. Both subscribers
+take what an agent takes: the pose frame (`poses/mocap`, every robot in one sample, put
+first) and the per-robot pose of the robot put last (`pose/<last>`). Latency runs from just
+before the frame's `sendto` to the sample's arrival, on the system's monotonic clock
+(CLOCK_MONOTONIC, shared by the processes of one machine), measured twice: in the probe, a
+process that does nothing but record each sample in a plain Zenoh callback ("Zenoh out" as
+a subscriber sees it, through the router), and in an asyncio handler behind swarm.bus's
+thread-to-loop hand-off in this process (what an agent's loop sees; the hand-off and the
+sender's own work on the same GIL are the subscriber's cost, not the bridge's). Both include
+the bridge (socket, decode, mapping, validation, msgpack, Zenoh puts). The bridge's own
+share (datagram arrival to the frame's last put) comes from its status. Writes
+bench/results/mocap_latency.md.
 """
 
 from __future__ import annotations
@@ -42,13 +46,13 @@ RESULT = Path(__file__).resolve().parent / "results" / "mocap_latency.md"
 @dataclass
 class Phase:
     bodies: int
-    first: list[float]  # in the asyncio handler
-    last: list[float]
-    callback_first: list[float]  # in the Zenoh callback
-    callback_last: list[float]
+    latency: dict[tuple[str, str], list[float]]  # (measured in, sample) -> seconds
     frames: int
-    complete: int
+    complete: int  # frames whose both samples reached the asyncio handler
     status: dict[str, object]
+
+
+FRAME, OWN = "pose frame (every robot)", "last robot's own pose"
 
 
 def free_port(kind: int) -> int:
@@ -69,40 +73,77 @@ def wait_tcp(port: int, timeout: float) -> None:
     raise SystemExit(f"the router did not listen on {port} within {timeout} s")
 
 
+class Probe:
+    """A subscriber process that only records (arrival, key, frame) per sample, then writes them."""
+
+    def __init__(self, router: int, bodies: int, out: Path) -> None:
+        self.out = out
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--probe", str(router), str(bodies), str(out)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+        )
+        assert self.proc.stdout is not None
+        if self.proc.stdout.readline().strip() != b"ready":
+            raise SystemExit("the probe did not start")
+
+    def finish(self) -> list[tuple[float, str, int]]:
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+        self.proc.wait(30)
+        return [(at, key, frame) for at, key, frame in msgpack.unpackb(self.out.read_bytes())]
+
+
+def subscribed_keys(bodies: int) -> tuple[str, str]:
+    keys = Keys()
+    return keys.poses("mocap"), keys.pose(f"tb3_{bodies}")
+
+
+def run_probe(router: int, bodies: int, out: Path) -> int:
+    arrivals: list[tuple[float, str, bytes]] = []
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        arrivals.append((time.monotonic(), str(sample.key_expr), sample.payload.to_bytes()))
+
+    session = zenoh.open(zenoh_config(BusProfile.local(router)))
+    subs = [session.declare_subscriber(k, on_sample) for k in subscribed_keys(bodies)]
+    print("ready", flush=True)
+    sys.stdin.read()  # until the bench closes the pipe
+    for sub in subs:
+        sub.undeclare()
+    session.close()
+    # Only the frame number is needed; decoding waits until the run is over.
+    rows = [(at, key, msgpack.unpackb(payload)["frame"]) for at, key, payload in arrivals]
+    out.write_bytes(msgpack.packb(rows))
+    return 0
+
+
 def percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[max(0, min(len(ordered) - 1, round(q / 100 * len(ordered)) - 1))]
 
 
-async def measure(router: int, data_port: int, seconds: float, bodies: int, rate: float) -> Phase:
+async def measure(
+    probe: Probe, router: int, data_port: int, seconds: float, bodies: int, rate: float
+) -> Phase:
     keys = Keys()
     bus = await open_bus(BusProfile.local(router))
+    frame_key, own_key = subscribed_keys(bodies)
+    kind = {frame_key: FRAME, own_key: OWN}
     sent: dict[int, float] = {}
-    first: dict[int, float] = {}
-    last: dict[int, float] = {}
-    counts: dict[int, int] = {}
+    arrived: dict[str, dict[int, float]] = {FRAME: {}, OWN: {}}
     status: dict[str, object] = {}
 
-    def on_pose(key: str, payload: bytes) -> None:
-        now = time.perf_counter()
+    def on_sample(key: str, payload: bytes) -> None:
+        now = time.monotonic()
         # Only the frame number is needed: skip validation to keep the probe's own cost low.
         frame = msgpack.unpackb(payload)["frame"]
         t0 = sent.get(frame)
-        if t0 is None:
-            return
-        first.setdefault(frame, now - t0)
-        last[frame] = now - t0
-        counts[frame] = counts.get(frame, 0) + 1
+        if t0 is not None:
+            arrived[kind[key]][frame] = now - t0
 
-    bus.subscribe(keys.pose("*"), on_pose)
-    # The same poses in a plain callback on Zenoh's thread: record and return, nothing else.
-    arrivals: list[tuple[float, bytes]] = []
-    probe = zenoh.open(zenoh_config(BusProfile.local(router)))
-
-    def on_sample(sample: zenoh.Sample) -> None:
-        arrivals.append((time.perf_counter(), sample.payload.to_bytes()))
-
-    probe_sub = probe.declare_subscriber(keys.pose("*"), on_sample)
+    for key in kind:
+        bus.subscribe(key, on_sample)
     bus.subscribe(keys.status("mocap"), lambda k, p: status.update(decode(p, Status).fields))
     poses = {i: (0.3 * i, 0.2, 0.1 * i) for i in range(1, bodies + 1)}
     try:
@@ -110,49 +151,38 @@ async def measure(router: int, data_port: int, seconds: float, bodies: int, rate
             # Warm up until the bridge publishes (its Zenoh session may still be opening).
             n = 0
             deadline = time.monotonic() + 30
-            while not counts:
+            while not arrived[OWN]:
                 if time.monotonic() > deadline:
                     raise SystemExit("the bridge published nothing within 30 s")
                 n += 1
-                sent[n] = time.perf_counter()
+                sent[n] = time.monotonic()
                 emitter.send_frame(n, time.time(), poses)
                 await asyncio.sleep(0.02)
             await asyncio.sleep(0.5)
-            for table in (sent, first, last, counts):
+            for table in (sent, *arrived.values()):
                 table.clear()
-            arrivals.clear()
             period = 1.0 / rate
-            start = time.perf_counter()
+            start = time.monotonic()
             for k in range(int(seconds * rate)):
                 n += 1
-                delay = start + k * period - time.perf_counter()
+                delay = start + k * period - time.monotonic()
                 if delay > 0:
                     await asyncio.sleep(delay)
-                sent[n] = time.perf_counter()
+                sent[n] = time.monotonic()
                 emitter.send_frame(n, time.time(), poses)
             await asyncio.sleep(1.5)  # the last poses, and a status covering the run
     finally:
-        probe_sub.undeclare()
-        probe.close()
         await bus.close()
-    cb_first: dict[int, float] = {}
-    cb_last: dict[int, float] = {}
-    for at, payload in list(arrivals):
-        frame = msgpack.unpackb(payload)["frame"]
+    latency: dict[tuple[str, str], list[float]] = {
+        ("asyncio handler", what): list(values.values()) for what, values in arrived.items()
+    }
+    in_probe: dict[str, list[float]] = {FRAME: [], OWN: []}
+    for at, key, frame in probe.finish():
         if frame in sent:
-            cb_first.setdefault(frame, at - sent[frame])
-            cb_last[frame] = at - sent[frame]
-    complete = sum(1 for f in sent if counts.get(f, 0) == bodies)
-    return Phase(
-        bodies,
-        list(first.values()),
-        list(last.values()),
-        list(cb_first.values()),
-        list(cb_last.values()),
-        len(sent),
-        complete,
-        status,
-    )
+            in_probe[kind[key]].append(at - sent[frame])
+    latency.update({("probe process", what): values for what, values in in_probe.items()})
+    complete = sum(1 for f in sent if f in arrived[FRAME] and f in arrived[OWN])
+    return Phase(bodies, latency, len(sent), complete, status)
 
 
 def run_phase(bodies: int, seconds: float, rate: float) -> Phase:
@@ -174,7 +204,9 @@ def run_phase(bodies: int, seconds: float, rate: float) -> Phase:
                 "--bus", f"local:{router}",
             ]  # fmt: skip
             procs.append(subprocess.Popen(bridge, **quiet))
-            return asyncio.run(measure(router, data_port, seconds, bodies, rate))
+            probe = Probe(router, bodies, Path(tmp) / "probe.msgpack")
+            procs.append(probe.proc)
+            return asyncio.run(measure(probe, router, data_port, seconds, bodies, rate))
         finally:
             for p in reversed(procs):
                 p.terminate()
@@ -186,33 +218,32 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=15.0)
     ap.add_argument("--bodies", default="4,10", help="Comma-separated rigid-body counts.")
     ap.add_argument("--rate", type=float, default=120.0)
+    ap.add_argument("--probe", nargs=3, help=argparse.SUPPRESS)  # ROUTER_PORT BODIES OUT
     args = ap.parse_args()
+    if args.probe:
+        return run_probe(int(args.probe[0]), int(args.probe[1]), Path(args.probe[2]))
     load = os.getloadavg()
     phases = [run_phase(int(b), args.seconds, args.rate) for b in args.bodies.split(",")]
     ms = 1000.0
     rows = []
     ok = True
     for ph in phases:
-        if not ph.last:
+        if not ph.latency[("probe process", FRAME)]:
             print(f"{ph.bodies} bodies: no pose measured")
             return 1
-        measured = (
-            ("Zenoh callback", "first", ph.callback_first),
-            ("Zenoh callback", "last", ph.callback_last),
-            ("asyncio handler", "first", ph.first),
-            ("asyncio handler", "last", ph.last),
-        )
-        for where, label, values in measured:
+        for (where, what), values in sorted(
+            ph.latency.items(), key=lambda kv: kv[0][0] != "probe process"
+        ):
             p50, p99, top = (percentile(values, 50), percentile(values, 99), max(values))
             rows.append(
-                f"| {ph.bodies} | {where} | {label} | {p50 * ms:.3f} | {p99 * ms:.3f} "
+                f"| {ph.bodies} | {where} | {what} | {p50 * ms:.3f} | {p99 * ms:.3f} "
                 f"| {top * ms:.3f} | {len(values)} |"
             )
             print(
-                f"{ph.bodies} bodies, {where}, {label} pose of a frame: p50 {p50 * ms:.3f} ms, "
+                f"{ph.bodies} bodies, {where}, {what}: p50 {p50 * ms:.3f} ms, "
                 f"p99 {p99 * ms:.3f} ms, max {top * ms:.3f} ms"
             )
-        ok = ok and percentile(ph.callback_last, 99) * ms <= TARGET_P99_MS
+        ok = ok and percentile(ph.latency[("probe process", FRAME)], 99) * ms <= TARGET_P99_MS
         own = (ph.status.get("processing_p50_ms"), ph.status.get("processing_p99_ms"))
         print(
             f"{ph.bodies} bodies: frames sent {ph.frames}, complete {ph.complete}; bridge's "
@@ -224,19 +255,21 @@ def main() -> int:
         f"`python bench/bench_mocap_latency.py --seconds {args.seconds:g} --bodies "
         f"{args.bodies} --rate {args.rate:g}`: for each body count, a router and `swarm mocap` "
         f"as processes on 127.0.0.1, NatNet 3.0 frames at {args.rate:g} Hz from the sim's "
-        "emitter. Latency from just before `sendto` to the pose's arrival in a subscriber in "
-        "the sending process, through the router: in a plain Zenoh callback (Zenoh out, as a "
-        "subscriber receives it) and in an asyncio handler behind swarm.bus's hand-off (what "
-        "an agent's loop sees; the hand-off is the subscriber's cost). `first` and `last` are "
-        "the first and the last pose of each frame. "
+        "emitter. Each subscriber takes what an agent takes: the pose frame (every robot in one "
+        "sample, put first) and the per-robot pose of the robot put last. Latency from just "
+        "before `sendto` to the sample's arrival, through the router, on the shared monotonic "
+        "clock: in a probe process that only records each sample in a plain Zenoh callback "
+        "(Zenoh out, as a subscriber receives it), and in an asyncio handler behind "
+        "swarm.bus's hand-off in the sending process (what an agent's loop sees; the hand-off "
+        "and the sender's work on the same GIL are the subscriber's cost). "
         f"Python {platform.python_version()} on {platform.machine()}, {os.cpu_count()} cores, "
         f"load average {load[0]:.2f} before and {os.getloadavg()[0]:.2f} after the run.",
         "",
-        "| bodies | measured in | pose | p50 (ms) | p99 (ms) | max (ms) | samples |",
+        "| bodies | measured in | sample | p50 (ms) | p99 (ms) | max (ms) | samples |",
         "| ---: | --- | --- | ---: | ---: | ---: | ---: |",
         *rows,
         "",
-        "| bodies | frames sent | all poses arrived | bridge's own share p50 (ms) | p99 (ms) |",
+        "| bodies | frames sent | both samples arrived | bridge's own share p50 (ms) | p99 (ms) |",
         "| ---: | ---: | ---: | ---: | ---: |",
         *[
             f"| {ph.bodies} | {ph.frames} | {ph.complete} | "
@@ -247,8 +280,9 @@ def main() -> int:
         "The bridge's own share is from its status: datagram arrival to the frame's last Zenoh "
         "put.",
         "",
-        f"Target: p99 <= {TARGET_P99_MS} ms for the last pose of a frame, UDP in to Zenoh out "
-        "(the callback rows): "
+        f"Target: p99 <= {TARGET_P99_MS} ms from UDP in to Zenoh out for a frame's poses, "
+        "judged on the pose frame in the probe process (an agent reads every robot from it, "
+        "and its own pose from whichever of the two samples comes first): "
         f"{'met' if ok else 'NOT met'} on this run.",
         "",
     ]

@@ -114,7 +114,7 @@ def point_goal(
     return float(z[0]), float(z[1]) / P.look_ahead_m
 
 
-GAINS = TrackGains(k_position=2.0, k_heading=6.0, hold_enter_m=0.004, hold_exit_m=0.010)
+GAINS = TrackGains(k_position=2.0, k_heading=6.0, hold_enter_m=0.001, hold_exit_m=0.010)
 
 
 def agent_tracker(

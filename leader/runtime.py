@@ -20,8 +20,17 @@ from leader.pace import Pace, PaceRule, blind_robots
 from leader.reference import Plan
 from swarm.bus import Bus, Subscription
 from swarm.geometry import wrap_angle
-from swarm.protocol import Formation, Keys, LeaderState, Pose, ProtocolError, Status, decode, encode
-from swarm.ticker import Ticker
+from swarm.protocol import (
+    Formation,
+    Keys,
+    LeaderState,
+    PoseFrame,
+    ProtocolError,
+    Status,
+    decode,
+    encode,
+)
+from swarm.ticker import Ticker, wall_clock_at
 
 FORMATION_PERIOD_S = 0.5
 STATUS_PERIOD_S = 1.0
@@ -76,13 +85,15 @@ class LeaderRuntime:
         self._last_tick: float | None = None
         self.started_stamp: float | None = None  # wall clock at the trajectory's start
 
-    def _on_pose(self, key: str, payload: bytes) -> None:
+    def _on_frame(self, key: str, payload: bytes) -> None:
         try:
-            m = decode(payload, Pose)
+            m = decode(payload, PoseFrame)
         except ProtocolError:
             return
-        if m.valid and m.robot == self.keys.last_chunk(key) and m.robot in self.robots:
-            self.positions[m.robot] = (m.x, m.y, asyncio.get_running_loop().time())
+        now = asyncio.get_running_loop().time()
+        for robot, (x, y, _) in m.poses.items():
+            if robot in self.robots:
+                self.positions[robot] = (x, y, now)
 
     def _on_alive(self, key: str, alive: bool) -> None:
         who = self.keys.last_chunk(key)
@@ -126,7 +137,7 @@ class LeaderRuntime:
             self._settle_template(now)
         if self.t0 is None and self._formation is not None and self._ready(now):
             self.t0 = now
-            self.started_stamp = time.time()
+            self.started_stamp = wall_clock_at(now)
             if self.pace is None and self._poses is not None:
                 self._poses.close()  # gathered: the poses are not needed any more
                 self._poses = None
@@ -147,7 +158,7 @@ class LeaderRuntime:
         self.seq += 1
         msg = LeaderState(
             seq=self.seq,
-            stamp=time.time(),
+            stamp=wall_clock_at(now),
             formation=self.plan.name,
             xi=(xi[0], xi[1], wrap_angle(xi[2]), xi[3]),
             xi_rate=rate,
@@ -221,7 +232,7 @@ class LeaderRuntime:
         token = self.bus.declare_token(self.keys.alive(self.name))
         watch = self.bus.watch_liveliness(self.keys.alive("*"), self._on_alive)
         if self.gate is not None or self.pace is not None:
-            self._poses = self.bus.subscribe(self.keys.pose("*"), self._on_pose, latest=True)
+            self._poses = self.bus.subscribe(self.keys.poses("*"), self._on_frame, latest=True)
         try:
             await self.ticker.run(self.tick, stop)
         finally:

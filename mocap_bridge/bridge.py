@@ -4,7 +4,8 @@
 tests run it on a `MemoryBus`): it maps rigid-body ids to robot names from the swarm file,
 skips bodies whose tracking-valid bit is off, bodies it does not know, and bodies whose pose
 is not finite or whose quaternion is far from unit length (counting each), turns the rest
-into floor poses with the configured up axis, and publishes them on `keys.pose(robot)`.
+into floor poses with the configured up axis, and publishes them: the whole frame on
+`keys.poses(source)` first, then each robot on `keys.pose(robot)`.
 
 A pose's `stamp` is the source time: the frame's arrival (wall clock) minus Motive's own
 latency from the 3.0+ tick stamps (camera mid-exposure to transmit), i.e. an estimate of when
@@ -31,7 +32,7 @@ from mocap_bridge.session import Event, FrameReceived, NatNetSession
 from mocap_bridge.stats import Window
 from swarm.bus import Bus, BusProfile, open_bus
 from swarm.config import SwarmConfig
-from swarm.protocol import Keys, Pose, Status, encode
+from swarm.protocol import Keys, Pose, PoseFrame, Status, encode
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +79,8 @@ class MocapBridge:
         self.keys = keys
         self.bodies = dict(bodies)
         self.settings = settings or BridgeSettings()
-        self._pose_keys = {rb_id: keys.pose(name) for rb_id, name in self.bodies.items()}
+        self._pose_keys = {name: keys.pose(name) for name in self.bodies.values()}
+        self._frame_key = keys.poses(self.settings.source)
         self.published = 0
         self.untracked = 0
         self.unmapped = 0
@@ -105,10 +107,10 @@ class MocapBridge:
         stamp = event.received_at - (event.server_latency_s or 0.0)
         tol = self.settings.quaternion_tolerance
         up = self.settings.up_axis
-        sent = 0
+        poses: list[Pose] = []
         for rb in frame.rigid_bodies:
-            key = self._pose_keys.get(rb.id)
-            if key is None:
+            name = self.bodies.get(rb.id)
+            if name is None:
                 self.unmapped += 1
                 if len(self.unmapped_ids) < 64:
                     self.unmapped_ids.add(rb.id)
@@ -121,16 +123,21 @@ class MocapBridge:
                 self.invalid += 1
                 continue
             p = floor_pose(rb.position, rb.orientation, up)
-            pose = Pose(
-                robot=self.bodies[rb.id],
-                x=p.x,
-                y=p.y,
-                yaw=p.yaw,
-                stamp=stamp,
-                frame=frame.frame_number,
+            poses.append(
+                Pose(robot=name, x=p.x, y=p.y, yaw=p.yaw, stamp=stamp, frame=frame.frame_number)
             )
-            self.bus.put(key, encode(pose))
-            sent += 1
+        sent = len(poses)
+        if poses:
+            # The whole frame first: agents read every robot from it in one sample.
+            together = PoseFrame(
+                source=self.settings.source,
+                frame=frame.frame_number,
+                stamp=stamp,
+                poses={q.robot: (q.x, q.y, q.yaw) for q in poses},
+            )
+            self.bus.put(self._frame_key, encode(together))
+            for q in poses:
+                self.bus.put(self._pose_keys[q.robot], encode(q))
         self.published += sent
         if sent:
             self.processing_s.add(self.clock() - event.received_at)

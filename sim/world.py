@@ -11,7 +11,6 @@ trajectory clock, once every robot is alive; its wall-clock origin is in the wor
 from __future__ import annotations
 
 import asyncio
-import time
 from collections.abc import Callable, Mapping
 from typing import Protocol
 
@@ -21,8 +20,18 @@ from sim.faults import PoseFaults, PoseFaultSpec
 from sim.plant import Plants
 from swarm.bus import Bus
 from swarm.config import SwarmConfig
-from swarm.protocol import Command, Keys, Pose, ProtocolError, Status, Truth, decode, encode
-from swarm.ticker import Ticker
+from swarm.protocol import (
+    Command,
+    Keys,
+    Pose,
+    PoseFrame,
+    ProtocolError,
+    Status,
+    Truth,
+    decode,
+    encode,
+)
+from swarm.ticker import Ticker, wall_clock_at
 
 TRUTH_RATE_HZ = 100.0
 STATUS_PERIOD_S = 1.0
@@ -46,6 +55,11 @@ class DirectPoses:
     def publish(
         self, frame: int, stamp: float, poses: Mapping[str, tuple[float, float, float]]
     ) -> None:
+        if not poses:
+            return
+        # As the mocap bridge does: the whole frame first, then each robot.
+        together = PoseFrame(source="world", frame=frame, stamp=stamp, poses=dict(poses))
+        self.bus.put(self.keys.poses("world"), encode(together))
         for name, (x, y, yaw) in poses.items():
             msg = Pose(robot=name, x=x, y=y, yaw=yaw, stamp=stamp, frame=frame)
             self.bus.put(self.keys.pose(name), encode(msg))
@@ -123,7 +137,7 @@ class World:
                 self.timeouts += 1
         if dt > 0:
             self.plants.step(dt)
-        stamp = time.time()
+        stamp = wall_clock_at(now)
         if now >= self._next_pose:
             self._next_pose += 1.0 / self.cfg.world.pose_rate_hz
             if self._next_pose < now:

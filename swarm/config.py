@@ -86,7 +86,7 @@ class TrajectoryGains(_Section):
 
     k_position: Positive = 2.0
     k_heading: Positive = 6.0
-    hold_enter_m: Positive = 0.004
+    hold_enter_m: Positive = 0.001
     hold_exit_m: Positive = 0.010
 
     @model_validator(mode="after")
@@ -183,7 +183,7 @@ class SafetySection(_Section):
     escape_angle_deg: Annotated[float, Field(gt=0, lt=180)] = 80.0
     obstacle_memory_s: Positive = 5.0
     velocity_window_s: Positive = 0.1
-    # If > 0, other robots' poses reach an agent at most this often (Zenoh ingress
+    # If > 0, pose frames (every robot) reach an agent at most this often (Zenoh ingress
     # downsampling; its own pose always at the full mocap rate). Off by default: measured on
     # 2 shared cores at 120 Hz with 8 robots, 75 Hz removed the overload collisions but the
     # crossing's knot then took longer to untie, once not within 70 s (docs/faults.md).

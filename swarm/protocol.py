@@ -71,6 +71,21 @@ class Pose(Message):
     valid: StrictBool = True
 
 
+class PoseFrame(Message):
+    """Every tracked robot's pose from one mocap frame (or sim world tick), in one message.
+
+    Published beside the per-robot `pose/<robot>` messages, first: a subscriber that needs
+    every robot (an agent's safety filter) takes one sample per frame instead of one per
+    robot, and the last robot of a big frame is not delivered after all the others.
+    """
+
+    kind: ClassVar[str] = "poses"
+    source: Name
+    frame: Seq
+    stamp: Finite  # source time, seconds since the Unix epoch
+    poses: Annotated[dict[Name, Vec3], Field(max_length=1024)]  # robot -> (x, y, yaw)
+
+
 class AgentState(Message):
     """An agent's formation-state estimate xi = (x, y, theta, scale), its rate, and context."""
 
@@ -155,7 +170,7 @@ class Fault(Message):
 
 _KINDS: dict[str, type[Message]] = {
     cls.kind: cls
-    for cls in (Pose, AgentState, LeaderState, Formation, Command, Status, Truth, Fault)
+    for cls in (Pose, PoseFrame, AgentState, LeaderState, Formation, Command, Status, Truth, Fault)
 }
 M = TypeVar("M", bound=Message)
 
@@ -200,6 +215,9 @@ class Keys:
 
     def pose(self, robot: str) -> str:
         return f"{self.root}/pose/{robot}"
+
+    def poses(self, source: str) -> str:
+        return f"{self.root}/poses/{source}"
 
     def state(self, robot: str) -> str:
         return f"{self.root}/state/{robot}"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import inspect
 import math
+import time
 from collections.abc import Awaitable, Callable
 
 import numpy as np
@@ -58,6 +59,17 @@ class LoopStats:
             "tick_compute_p50_ms": self.compute.percentile(50),
             "tick_compute_p99_ms": self.compute.percentile(99),
         }
+
+
+def wall_clock_at(loop_time: float) -> float:
+    """The wall-clock time (as time.time()) of an instant on the running loop's clock.
+
+    A tick computes its state for its `now`; a stamp read from time.time() later in the tick
+    would carry any stall in between (a GC pause, a slow step) into the published time, and a
+    reader would place that state too late by as much (4 mm in a recorded trace for a 40 ms
+    pause at 0.1 m/s).
+    """
+    return time.time() - (asyncio.get_running_loop().time() - loop_time)
 
 
 TickFn = Callable[[float], Awaitable[None] | None]

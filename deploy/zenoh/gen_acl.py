@@ -13,7 +13,9 @@ member, where a member is identified by the common name of its client certificat
 - robot R may publish only `state/R`, `status/R`, `cmd/R` (the sim back end's commands)
   and hold only the liveliness token `alive/R`;
 - only `leader` may publish `leader/**`; only `mocap` (and, in simulation, `world`) may
-  publish `pose/<robot>`; `world` alone publishes `sim/**`;
+  publish `pose/<robot>`, and each only its own pose frames `poses/<itself>` (every robot
+  in one message: the agents' safety filters read the others from them); `world` alone
+  publishes `sim/**`;
 - `observer` (a recorder, a dashboard, `swarm doctor`) may only read.
 
 Everything else is denied (`default_permission: "deny"`), which also avoids the trap in
@@ -78,9 +80,9 @@ def members_for(robots: Sequence[str], simulation: bool = False) -> list[Member]
     out = [Member(r, (f"state/{r}", f"status/{r}", f"cmd/{r}")) for r in robots]
     out.append(Member(LEADER, ("leader/**", f"status/{LEADER}")))
     poses = tuple(f"pose/{r}" for r in robots)
-    out.append(Member(MOCAP, (*poses, f"status/{MOCAP}")))
+    out.append(Member(MOCAP, (*poses, f"poses/{MOCAP}", f"status/{MOCAP}")))
     if simulation:
-        out.append(Member(WORLD, (*poses, "sim/**", f"status/{WORLD}")))
+        out.append(Member(WORLD, (*poses, f"poses/{WORLD}", "sim/**", f"status/{WORLD}")))
     out.append(Member(OBSERVER, (), token=False))
     names = [m.name for m in out]
     clash = sorted({n for n in names if names.count(n) > 1})

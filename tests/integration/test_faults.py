@@ -77,23 +77,13 @@ def test_killing_the_leader_holds_the_shape_and_stops_smoothly(tmp_path: Path) -
 def test_eight_robots_cross_without_collision(tmp_path: Path) -> None:
     # Every robot heads for the antipode of a 1 m circle: all paths meet at the centre.
     scenario = Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "crossing8.toml"
-    # Poses at 60 Hz: eight agents each reading every robot's poses at 120 Hz overload the
-    # two cores CI has, and an agent that falls behind acts on stale poses; the collision
-    # avoidance, not the CPU budget, is what this test measures (docs/faults.md).
-    import tomli_w
-
-    from swarm.config import default_config
-
-    cfg = default_config(8)
-    cfg["world"] = {"pose_rate_hz": 60.0}
-    config = tmp_path / "swarm8.toml"
-    config.write_text(tomli_w.dumps(cfg))
+    # At the world's full 120 Hz: each agent reads every robot from one pose frame per mocap
+    # frame, so eight agents on CI's two cores keep up (with a sample per robot and frame they
+    # fell behind and acted on stale poses; this test then ran its world at 60 Hz).
     m = run_sim(
         tmp_path / "run",
         "--robots",
         "8",
-        "--config",
-        str(config),
         "--formation",
         str(scenario),
         "--duration",

@@ -104,7 +104,7 @@ def test_an_agent_shrugs_off_random_payloads(router_port: int, tmp_path: Path) -
         before = dict(status["tb3_1"])
         targets = {  # every key tb3_1 subscribes to, with the message kind expected there
             keys.pose("tb3_1"): "pose",
-            keys.pose("tb3_2"): "pose",
+            keys.poses("world"): "poses",
             keys.state("tb3_2"): "state",
             keys.state("tb3_3"): "state",
             keys.leader_state: "leader",

@@ -154,6 +154,7 @@ def test_each_member_writes_only_its_own_keys(secure: tuple[Path, int]) -> None:
                 "swarm/lab/state/tb3_2",
                 "swarm/lab/leader/state",
                 "swarm/lab/pose/tb3_1",
+                "swarm/lab/poses/mocap",
                 "other/namespace/x",
             ):
                 t1.put(key, b"spoof")
@@ -161,9 +162,12 @@ def test_each_member_writes_only_its_own_keys(secure: tuple[Path, int]) -> None:
             await publish_until(t1, "swarm/lab/status/tb3_1", got, "tb3_1's sentinel")
             await publish_until(leader, "swarm/lab/leader/state", got, "the leader's state")
             await publish_until(mocap, "swarm/lab/pose/tb3_2", got, "a mocap pose")
+            await publish_until(mocap, "swarm/lab/poses/mocap", got, "a mocap pose frame")
             await publish_until(buses["tb3_2"], "swarm/lab/state/tb3_2", got, "tb3_2's state")
             assert "swarm/lab/status/observer" not in got
             assert got.count("swarm/lab/pose/tb3_1") == 0
+            # The frame key arrived, but only after mocap's own put (the spoof came first).
+            assert got.index("swarm/lab/poses/mocap") > got.index("swarm/lab/pose/tb3_2")
             assert "other/namespace/x" not in got
             # Before the leader and tb3_2 published, only tb3_1's own keys had arrived.
             first_leader = got.index("swarm/lab/leader/state")

@@ -35,7 +35,11 @@ def test_natnet_poses_reach_the_accuracy_of_direct_poses(
     direct_circle: tuple[Path, dict[str, Any]], tmp_path: Path
 ) -> None:
     # Same starts and noise seed; the poses go world -> NatNet 3.0 over UDP -> swarm mocap
-    # -> Zenoh. "Within 10 %", with a 0.5 mm floor for the pose noise's own spread.
+    # -> Zenoh. "Within 10 %", plus the scatter of one run's figure: a static formation's
+    # steady max is where the robots' holds stopped under 2 mm pose noise, and two runs of
+    # the same path and seed differed by up to 1.4 mm (direct 3.6 / 5.0 mm, NatNet 3.0 /
+    # 3.4 mm; a CI run once failed a 0.5 mm allowance at 6.2 against 5.1 mm). The 10 % claim
+    # itself is made on the mean over seeds by bench/bench_natnet_accuracy.py.
     _, direct = direct_circle
     m = run_sim(
         tmp_path, "--robots", "4", "--formation", "circle", "--duration", "40", "--mocap", "natnet"
@@ -43,7 +47,7 @@ def test_natnet_poses_reach_the_accuracy_of_direct_poses(
     assert m["mocap"] == "natnet"
     assert all(p["settle_time_s"] is not None for p in m["per_robot"].values())
     ours, ref = m["summary"]["steady_max_error_m"], direct["summary"]["steady_max_error_m"]
-    assert ours <= 1.1 * ref + 0.0005
+    assert ours <= 1.1 * ref + 0.002
 
 
 def test_serial_emulated_opencrs_meet_the_foundation_accuracy(tmp_path: Path) -> None:

@@ -21,6 +21,7 @@ from swarm.protocol import (
     Keys,
     LeaderState,
     Pose,
+    PoseFrame,
     Status,
     decode,
     encode,
@@ -189,6 +190,36 @@ def test_spoofed_states_and_poses_are_counted() -> None:
             await wait_until(lambda: "tb3_2" in rt.states)
             assert set(rt.states) == {"tb3_2"} and rt.pose is None
             assert rt.counters.spoofed == 3 and rt.counters.rejected == 0
+
+    asyncio.run(main())
+
+
+def frame_msg(frame: int, poses: dict[str, tuple[float, float, float]]) -> bytes:
+    return encode(PoseFrame(source="mocap", frame=frame, stamp=1.0, poses=poses))
+
+
+def test_a_pose_frame_gives_every_robot_and_our_own_pose_once() -> None:
+    async def main() -> None:
+        async with running() as (rt, _driver, world):
+            mine, other = (0.1, 0.2, 0.3), (0.5, 0.0, 1.0)
+            world.put(KEYS.poses("mocap"), frame_msg(7, {"tb3_1": mine, "tb3_3": other}))
+            await wait_until(lambda: rt.pose is not None and "tb3_3" in rt.others)
+            assert rt.pose is not None and isinstance(rt.pose.message, Pose)
+            assert (rt.pose.message.x, rt.pose.message.frame) == (0.1, 7)
+            seen_other = rt.others["tb3_3"].message
+            assert isinstance(seen_other, Pose) and seen_other.yaw == 1.0
+            # The same frame again by the per-robot key is nothing new, and no fault.
+            world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 7, 9.0))
+            world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 8, 0.15))
+            await wait_until(lambda: rt.pose is not None and rt.pose.message.frame == 8)  # type: ignore[attr-defined]
+            assert rt.counters.stale == 0
+            # A replay on the frame key is stale; a name outside the swarm is spoofed.
+            # (One at a time: the subscription is latest-only.)
+            world.put(KEYS.poses("mocap"), frame_msg(7, {"tb3_3": other}))
+            await wait_until(lambda: rt.counters.stale == 1)
+            world.put(KEYS.poses("mocap"), frame_msg(9, {"intruder": other}))
+            await wait_until(lambda: rt.counters.spoofed == 1)
+            assert "intruder" not in rt.others
 
     asyncio.run(main())
 

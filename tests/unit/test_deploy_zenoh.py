@@ -105,13 +105,16 @@ def test_one_rule_set_and_subject_per_robot() -> None:
         "swarm/lab/leader/**",
         "swarm/lab/status/leader",
     ]
-    assert rules["publish-mocap"]["key_exprs"][:3] == [f"swarm/lab/pose/{r}" for r in ROBOTS]
-    # Nobody but the leader writes leader/**; nobody but mocap writes pose/*.
+    assert rules["publish-mocap"]["key_exprs"][: len(ROBOTS) + 1] == [
+        *(f"swarm/lab/pose/{r}" for r in ROBOTS),
+        "swarm/lab/poses/mocap",
+    ]
+    # Nobody but the leader writes leader/**; nobody but mocap writes poses.
     for rid, rule in rules.items():
         if rid.startswith("publish-") and rid not in ("publish-leader",):
             assert not any("/leader/" in k for k in rule["key_exprs"]), rid
         if rid.startswith("publish-") and rid != "publish-mocap":
-            assert not any("/pose/" in k for k in rule["key_exprs"]), rid
+            assert not any("/pose/" in k or "/poses/" in k for k in rule["key_exprs"]), rid
     assert "publish-observer" not in rules and "cn-observer" not in subjects
     assert "publish-world" not in rules
     assert "publish-world" in {

@@ -8,6 +8,7 @@ passes the limit, and resumes tracking when the poses come back.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +21,7 @@ TICK_HZ = 50.0
 POSE_HZ = 120.0
 RADIUS = 0.5
 OMEGA = 0.2  # rad/s: 0.1 m/s along the circle
-GAINS = TrackGains(k_position=2.0, k_heading=6.0, hold_enter_m=0.004, hold_exit_m=0.010)
+GAINS = TrackGains(k_position=2.0, k_heading=6.0, hold_enter_m=0.001, hold_exit_m=0.010)
 
 
 def reference(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -41,10 +42,20 @@ class Trace:
     command: np.ndarray  # (n, 2)
 
 
-def run(loss: float, blackouts: list[tuple[float, float]], duration: float, seed: int = 0) -> Trace:
+Reference = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def run(
+    loss: float,
+    blackouts: list[tuple[float, float]],
+    duration: float,
+    seed: int = 0,
+    target: Reference = reference,
+    start: tuple[float, float, float] = (RADIUS, 0.0, math.pi / 2),
+) -> Trace:
     rng = np.random.default_rng(seed)
     f = PoseFilter(FilterConfig(gap_limit_s=0.5))
-    x, y, th = RADIUS, 0.0, math.pi / 2
+    x, y, th = start
     cmd = (0.0, 0.0)
     state = TrackerState()
     ticks = [(k / TICK_HZ, "tick") for k in range(int(duration * TICK_HZ))]
@@ -66,7 +77,7 @@ def run(loss: float, blackouts: list[tuple[float, float]], duration: float, seed
             )
             continue
         est = f.estimate(t)
-        p_d, v_d, a_d = reference(t)
+        p_d, v_d, a_d = target(t)
         if est.usable:
             v, w, state = track(est.pose(), p_d, v_d, a_d, GAINS, state)
             cmd = limit(v, w, cmd, 1 / TICK_HZ, BURGER, 1.0, 8.0)
@@ -117,3 +128,21 @@ def test_blackouts_and_frame_loss_keep_the_robot_on_its_path() -> None:
     for _, b in blackouts:
         steady &= ~((faulty.t >= b) & (faulty.t < b + 3.0))
     assert float(faulty.error[steady].max()) < 1.5 * float(clean.error[clean.t > 2.0].max()) + 0.002
+
+
+def test_a_static_target_is_reached_to_a_millimetre_or_two_through_pose_noise() -> None:
+    # 2 mm pose noise leaves the estimate about 1 mm noisy at rest. Holding as soon as the
+    # estimated distance dipped under 4 mm left robots 3.7-6.3 mm out (mean 5.0 mm) on these
+    # starts; creeping along the heading to 1 mm leaves 0.7-3.1 mm.
+    def origin(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return np.zeros(2), np.zeros(2), np.zeros(2)
+
+    starts = [(0.3, 0.2, 1.0), (-0.5, 0.4, -2.0), (0.1, 0.0, 0.0)]
+    finals = []
+    for seed in range(3):
+        for start in starts:
+            trace = run(0.0, [], 20.0, seed=seed, target=origin, start=start)
+            assert np.all(trace.command[-50:] == 0.0)  # held still, not dithering
+            finals.append(float(trace.error[-1]))
+    assert max(finals) < GAINS.hold_exit_m
+    assert float(np.mean(finals)) < 0.0025

@@ -13,7 +13,7 @@ from leader.pace import PaceRule
 from leader.runtime import LeaderRuntime
 from swarm.bus import MemoryBus
 from swarm.geometry import formation_points
-from swarm.protocol import Formation, Keys, LeaderState, decode
+from swarm.protocol import Formation, Keys, LeaderState, PoseFrame, decode, encode
 
 ROBOTS = ["tb3_1", "tb3_2", "tb3_3", "tb3_4"]
 KEYS = Keys("t")
@@ -170,6 +170,30 @@ def test_a_robot_that_dies_on_the_ring_is_not_waited_for_and_the_ring_widens_rou
         # The published scale follows the ramp, and its rate carries the ramp's derivative.
         assert states[-1].xi[3] == pytest.approx(xi0[3] * plan_now.ramp.factor(now - 0.05))
         assert any(abs(s.xi_rate[3]) > 0 for s in states)
+        await bus.close()
+
+    asyncio.run(main())
+
+
+def test_the_leader_reads_robot_positions_from_pose_frames() -> None:
+    async def main() -> None:
+        bus = MemoryBus()
+        plan = resolve("f5-rotating-line", ROBOTS)
+        rt = LeaderRuntime(bus, KEYS, plan, ROBOTS, 20.0, wait_for_robots=False, pace=PaceRule())
+        stop = asyncio.Event()
+        task = asyncio.create_task(rt.run(stop))
+        poses = {"tb3_2": (0.5, -0.25, 1.0), "stranger": (9.0, 9.0, 0.0)}
+        frame = PoseFrame(source="mocap", frame=3, stamp=1.0, poses=poses)
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 3.0
+        while "tb3_2" not in rt.positions:
+            assert loop.time() < deadline, "the frame never reached the leader"
+            bus.put(KEYS.poses("mocap"), encode(frame))
+            await asyncio.sleep(0.01)
+        assert rt.positions["tb3_2"][:2] == (0.5, -0.25)
+        assert set(rt.positions) == {"tb3_2"}  # a name outside the swarm is ignored
+        stop.set()
+        await asyncio.wait_for(task, 3.0)
         await bus.close()
 
     asyncio.run(main())

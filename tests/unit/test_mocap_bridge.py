@@ -22,7 +22,7 @@ from mocap_bridge.session import FrameReceived, NatNetSession
 from mocap_bridge.stats import Order
 from swarm.bus import MemoryBus
 from swarm.config import default_config, parse_config
-from swarm.protocol import Keys, Pose, Status, decode
+from swarm.protocol import Keys, Pose, PoseFrame, Status, decode
 
 V3 = NatNetVersion(3, 0)
 KEYS = Keys("default")
@@ -78,6 +78,42 @@ def test_maps_ids_filters_untracked_and_unknown_and_stamps_source_time() -> None
         fields = bridge.status(101.0, NatNetSession()).fields
         assert fields["processing_p50_ms"] == pytest.approx(1.5)  # arrival to last put
         assert fields["unmapped_ids"] == "9" and fields["natnet_version"] == "unknown"
+
+    asyncio.run(run())
+
+
+def test_the_whole_frame_goes_out_first_on_one_key() -> None:
+    async def run() -> None:
+        bus = MemoryBus()
+        order: list[str] = []
+        frames: list[PoseFrame] = []
+
+        def on_frame(key: str, payload: bytes) -> None:
+            order.append(key)
+            frames.append(decode(payload, PoseFrame))
+
+        bus.subscribe(KEYS.poses("*"), on_frame)
+        bus.subscribe(KEYS.pose("*"), lambda key, payload: order.append(key))
+        bridge = MocapBridge(bus, KEYS, {1: "tb3_1", 2: "tb3_2", 3: "tb3_3"})
+        frame = FrameOfData(
+            42,
+            rigid_bodies=(
+                body(1, 0.5, -1.25, 2.0),
+                body(2, 1.0, 1.0, 0.0, valid=False),
+                body(3, -0.5, 0.25, -1.0),
+            ),
+        )
+        assert bridge.publish_frame(event(frame)) == 2
+        await asyncio.sleep(0)
+        assert order == [KEYS.poses("mocap"), KEYS.pose("tb3_1"), KEYS.pose("tb3_3")]
+        (together,) = frames
+        assert (together.source, together.frame) == ("mocap", 42)
+        assert set(together.poses) == {"tb3_1", "tb3_3"}  # the untracked body is left out
+        assert together.poses["tb3_3"] == pytest.approx((-0.5, 0.25, -1.0))
+        # A frame with nothing to publish sends no empty frame either.
+        assert bridge.publish_frame(event(FrameOfData(43, rigid_bodies=()))) == 0
+        await asyncio.sleep(0)
+        assert len(frames) == 1
 
     asyncio.run(run())
 

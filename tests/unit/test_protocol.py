@@ -20,6 +20,7 @@ from swarm.protocol import (
     LeaderState,
     Message,
     Pose,
+    PoseFrame,
     ProtocolError,
     Status,
     Truth,
@@ -27,7 +28,16 @@ from swarm.protocol import (
     encode,
 )
 
-ALL_TYPES: list[type[Message]] = [Pose, AgentState, LeaderState, Formation, Command, Status, Truth]
+ALL_TYPES: list[type[Message]] = [
+    Pose,
+    PoseFrame,
+    AgentState,
+    LeaderState,
+    Formation,
+    Command,
+    Status,
+    Truth,
+]
 
 names = st.from_regex(r"[A-Za-z0-9_\-]{1,64}", fullmatch=True)
 finite = st.floats(allow_nan=False, allow_infinity=False)
@@ -43,6 +53,13 @@ def text(max_size: int) -> st.SearchStrategy[str]:
 
 poses = st.builds(
     Pose, robot=names, x=finite, y=finite, yaw=finite, stamp=finite, frame=seqs, valid=st.booleans()
+)
+pose_frames = st.builds(
+    PoseFrame,
+    source=names,
+    frame=seqs,
+    stamp=finite,
+    poses=st.dictionaries(names, vec3, max_size=6),
 )
 agent_states = st.builds(
     AgentState,
@@ -89,7 +106,9 @@ truths = st.builds(
     poses=st.dictionaries(names, vec3, max_size=6),
     velocities=st.dictionaries(names, vec2, max_size=6),
 )
-any_message = st.one_of(poses, agent_states, leader_states, formations, commands, statuses, truths)
+any_message = st.one_of(
+    poses, pose_frames, agent_states, leader_states, formations, commands, statuses, truths
+)
 
 
 def sample_pose() -> Pose:
@@ -117,6 +136,7 @@ def tampered(message: Message, **changes: Any) -> bytes:
 
 STRATEGIES: dict[type[Message], st.SearchStrategy[Any]] = {
     Pose: poses,
+    PoseFrame: pose_frames,
     AgentState: agent_states,
     LeaderState: leader_states,
     Formation: formations,
