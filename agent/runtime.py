@@ -44,6 +44,7 @@ from swarm.ticker import Ticker, wall_clock_at
 from tb3_driver.base import Driver
 
 STATUS_PERIOD_S = 0.5
+FRAMES_SEEN_MAX = 256
 # A configured robot never seen alive this long after start counts as gone (for failover).
 MEMBERSHIP_GRACE_S = 5.0
 LEADER_STOP_S = 2.0  # a silent leader's reference slows to rest over this long
@@ -109,7 +110,9 @@ class AgentRuntime:
         self.stop_reason = ""
 
         self.pose: Received | None = None
-        self._frames_seen: dict[tuple[str, str], int] = {}  # (key kind, robot) -> frame
+        # (key, robot) -> (frame, receive time) of the last pose taken from that key
+        self._frames_seen: dict[tuple[str, str], tuple[int, float]] = {}
+        self._frame_at: float | None = None  # receive time of the last pose frame
         self.leader: Received | None = None
         self.states: dict[str, Received] = {}
         self.alive: set[str] = set()
@@ -159,35 +162,53 @@ class AgentRuntime:
             self.counters.spoofed += 1
             return
         if msg.valid:
-            self._take_pose(msg, "pose")
+            self._take_pose(key, msg)
 
     def on_frame(self, key: str, payload: bytes) -> None:
         """A whole frame: every other robot for the safety filter, and our own pose too."""
         msg = self._decode(key, payload, PoseFrame)
         if msg is None:
             return
+        if msg.source != self.keys.last_chunk(key):
+            self.counters.spoofed += 1
+            return
+        self._frame_at = self._now()
         names = self.cfg.robot_names
         for who, (x, y, yaw) in msg.poses.items():
             if who not in names:
                 self.counters.spoofed += 1
                 continue
+            if who == self.robot and msg.frame == 0:
+                continue  # unnumbered: not told apart from the per-robot copy, taken instead
             # The frame was validated as a whole: its entries need no second validation.
             pose = Pose.model_construct(
                 robot=who, x=x, y=y, yaw=yaw, stamp=msg.stamp, frame=msg.frame, valid=True
             )
-            self._take_pose(pose, "frame")
+            self._take_pose(key, pose)
 
-    def _take_pose(self, msg: Pose, channel: str) -> None:
+    def _take_pose(self, key: str, msg: Pose) -> None:
         who = msg.robot
-        if msg.frame > 0:
-            seen = self._frames_seen.get((channel, who), 0)
-            if msg.frame <= seen:
-                self.counters.stale += 1  # not newer than the last one on this key
-                return
-            self._frames_seen[(channel, who)] = msg.frame
         now = self._now()
+        fresh_s = self.cfg.timeouts.pose_s
+        if msg.frame > 0:
+            # Not newer than the last one taken from this key, which is still fresh: a
+            # replay. A source that restarted its numbering is followed once that is stale.
+            seen = self._frames_seen.get((key, who))
+            if seen is not None and msg.frame <= seen[0] and now - seen[1] < fresh_s:
+                self.counters.stale += 1
+                return
+            if len(self._frames_seen) > FRAMES_SEEN_MAX:  # spoofed source names: stay bounded
+                self._frames_seen = {
+                    k: v for k, v in self._frames_seen.items() if now - v[1] < fresh_s
+                }
+            self._frames_seen[(key, who)] = (msg.frame, now)
         old = self.pose if who == self.robot else self.others.get(who)
-        if old is not None and isinstance(old.message, Pose) and 0 < msg.frame <= old.message.frame:
+        if (
+            old is not None
+            and isinstance(old.message, Pose)
+            and 0 < msg.frame <= old.message.frame
+            and now - old.at < fresh_s
+        ):
             return  # this frame came first by the other key: nothing new
         if who != self.robot:
             self.others[who] = Received(msg, now)
@@ -370,6 +391,14 @@ class AgentRuntime:
             return
         tgt = target(self.xi, self.xi_rate, self.xi_accel, self.offset)
         self.target = tgt.position
+        frame_age = math.inf if self._frame_at is None else now - self._frame_at
+        if self.cfg.safety.enabled and frame_age > self.cfg.timeouts.pose_s:
+            # Our own pose can arrive without the frames (a source that publishes only
+            # pose/<robot>, a frame key the access control denies): then the safety filter
+            # would see no other robot, and the robot must not move.
+            self._stop("no-frames", now, "no pose frame: the other robots cannot be seen")
+            self._publish(now)
+            return
 
         detour, self.deadlock = steer(
             now, pose, tgt.position, self.cfg.safety.enabled and self._constrained, self.deadlock

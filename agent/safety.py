@@ -105,7 +105,7 @@ def check_params(p: SafetyParams) -> list[str]:
 
 @dataclass(frozen=True)
 class Other:
-    """Another robot as this one sees it on pose/*."""
+    """Another robot as this one sees it in the pose frames (poses/*)."""
 
     name: str
     x: float

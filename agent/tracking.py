@@ -20,11 +20,10 @@ Theory of operation.
   leaves the exit band. (It used to hold as soon as the distance was under 4 mm: a noisy
   estimate dipped under that while the robot was still 4-6 mm out, and there it stayed;
   creeping to 1 mm along the heading leaves 1-3 mm.) Turning to face an error of a few
-  millimetres would
-  swing the heading through a large angle for nothing (f6 from its start poses: a 7 mm
-  error turned a robot 90 deg off the way it was about to go, and cost 4 cm at the start of
-  the spiral). When such a target starts to accelerate, the robot turns on the spot to face
-  the way it will go before it moves.
+  millimetres would swing the heading through a large angle for nothing (f6 from its start
+  poses: a 7 mm error turned a robot 90 deg off the way it was about to go, and cost 4 cm at
+  the start of the spiral). When such a target starts to accelerate, the robot turns on the
+  spot to face the way it will go before it moves.
 - `limit` applies the per-wheel saturation that keeps curvature, then acceleration limits.
 """
 

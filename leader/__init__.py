@@ -3,8 +3,8 @@
 Owns the pure reference model (shapes, motions, retiming, the gathering gate and slot
 assignment: no I/O) and the thin runtime that publishes xi_d and its derivatives on
 `swarm/<s>/leader/state` and the template on `swarm/<s>/leader/formation` (reading
-`pose/*` only to gather). The report's seven formations ship as data files in
-`leader/formations/`.
+the pose frames `poses/*` only to gather and pace). The report's seven formations ship as
+data files in `leader/formations/`.
 
 May import: `swarm`.
 """

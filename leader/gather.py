@@ -8,7 +8,7 @@ Theory of operation.
   inside it (seen in f4 from seed 3: it never got out and stayed 0.7 m behind its slot).
 - So the leader holds xi_d(0) until every robot has been within `tolerance_m` of its slot
   for `hold_s` without a break, then starts the trajectory clock. It judges from the
-  public poses (the same `pose/*` every agent reads), not from what agents report about
+  public poses (the same pose frames every agent reads), not from what agents report about
   themselves. A robot with no fresh pose counts as not gathered.
 - `timeout_s` bounds the wait: a robot that cannot get there (blocked, lost, broken) must
   not keep the swarm waiting forever; the motion then starts anyway and status says so.

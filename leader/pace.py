@@ -6,7 +6,7 @@ Theory of operation.
   in a mocap blackout every robot stood still while xi_d(t) ran on, and the formation error
   grew by the reference's speed times the rest of the blackout (f4 and f7, 1 s blackouts:
   steady max 1.7-2.3 times the clean run's).
-- So the leader also reads `pose/*` and runs its trajectory at a pace p in [0, 1]
+- So the leader also reads the pose frames (`poses/*`) and runs its trajectory at a pace p in [0, 1]
   (trajectory seconds per second). While some robot's newest pose is older than
   `after_s`, p falls to 0 over `ramp_s`; when every robot is seen again it rises back to 1
   over `resume_s`. With after_s + ramp_s <= timeouts.pose_s the reference is at rest by the

@@ -32,7 +32,7 @@ from mocap_bridge.session import Event, FrameReceived, NatNetSession
 from mocap_bridge.stats import Window
 from swarm.bus import Bus, BusProfile, open_bus
 from swarm.config import SwarmConfig
-from swarm.protocol import Keys, Pose, PoseFrame, Status, encode
+from swarm.protocol import Keys, Status, encode, pose_frame_messages
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +43,7 @@ class BridgeError(RuntimeError):
 
 @dataclass(frozen=True)
 class BridgeSettings:
-    source: str = "mocap"  # the status and liveliness name
+    source: str = "mocap"  # the status and liveliness name, and the frame key poses/<source>
     up_axis: UpAxis = UpAxis.Y
     status_period_s: float = 1.0
     quaternion_tolerance: float = 0.1  # accept 1 - tol <= |q| <= 1 + tol
@@ -79,8 +79,6 @@ class MocapBridge:
         self.keys = keys
         self.bodies = dict(bodies)
         self.settings = settings or BridgeSettings()
-        self._pose_keys = {name: keys.pose(name) for name in self.bodies.values()}
-        self._frame_key = keys.poses(self.settings.source)
         self.published = 0
         self.untracked = 0
         self.unmapped = 0
@@ -107,7 +105,7 @@ class MocapBridge:
         stamp = event.received_at - (event.server_latency_s or 0.0)
         tol = self.settings.quaternion_tolerance
         up = self.settings.up_axis
-        poses: list[Pose] = []
+        poses: dict[str, tuple[float, float, float]] = {}
         for rb in frame.rigid_bodies:
             name = self.bodies.get(rb.id)
             if name is None:
@@ -123,21 +121,13 @@ class MocapBridge:
                 self.invalid += 1
                 continue
             p = floor_pose(rb.position, rb.orientation, up)
-            poses.append(
-                Pose(robot=name, x=p.x, y=p.y, yaw=p.yaw, stamp=stamp, frame=frame.frame_number)
-            )
+            poses[name] = (p.x, p.y, p.yaw)
         sent = len(poses)
-        if poses:
-            # The whole frame first: agents read every robot from it in one sample.
-            together = PoseFrame(
-                source=self.settings.source,
-                frame=frame.frame_number,
-                stamp=stamp,
-                poses={q.robot: (q.x, q.y, q.yaw) for q in poses},
-            )
-            self.bus.put(self._frame_key, encode(together))
-            for q in poses:
-                self.bus.put(self._pose_keys[q.robot], encode(q))
+        source = self.settings.source
+        for key, payload in pose_frame_messages(
+            self.keys, source, frame.frame_number, stamp, poses
+        ):
+            self.bus.put(key, payload)
         self.published += sent
         if sent:
             self.processing_s.add(self.clock() - event.received_at)

@@ -59,11 +59,13 @@ def mocap(
     connect: Annotated[
         bool, typer.Option(help="Ask the server for its info (version, clock); keep-alive.")
     ] = True,
-    source: Annotated[str, typer.Option(help="Name for status and liveliness.")] = "mocap",
+    source: Annotated[
+        str, typer.Option(help="Name for status, liveliness and the frame key poses/NAME.")
+    ] = "mocap",
     status_period: Annotated[float, typer.Option(help="Seconds between status messages.")] = 1.0,
     check: Annotated[bool, typer.Option(help="Validate the options and exit.")] = False,
 ) -> None:
-    """Run the bridge until SIGINT/SIGTERM: NatNet frames in, pose/<robot> out."""
+    """Run the bridge until SIGINT/SIGTERM: NatNet frames in, poses/<source>, pose/<robot> out."""
     if ctx.invoked_subcommand is not None:
         return
     from mocap_bridge.axes import UpAxis

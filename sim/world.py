@@ -23,13 +23,12 @@ from swarm.config import SwarmConfig
 from swarm.protocol import (
     Command,
     Keys,
-    Pose,
-    PoseFrame,
     ProtocolError,
     Status,
     Truth,
     decode,
     encode,
+    pose_frame_messages,
 )
 from swarm.ticker import Ticker, wall_clock_at
 
@@ -55,14 +54,8 @@ class DirectPoses:
     def publish(
         self, frame: int, stamp: float, poses: Mapping[str, tuple[float, float, float]]
     ) -> None:
-        if not poses:
-            return
-        # As the mocap bridge does: the whole frame first, then each robot.
-        together = PoseFrame(source="world", frame=frame, stamp=stamp, poses=dict(poses))
-        self.bus.put(self.keys.poses("world"), encode(together))
-        for name, (x, y, yaw) in poses.items():
-            msg = Pose(robot=name, x=x, y=y, yaw=yaw, stamp=stamp, frame=frame)
-            self.bus.put(self.keys.pose(name), encode(msg))
+        for key, payload in pose_frame_messages(self.keys, "world", frame, stamp, poses):
+            self.bus.put(key, payload)
 
     def close(self) -> None:
         return None

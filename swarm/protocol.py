@@ -11,6 +11,7 @@ docs/protocol.md.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import msgpack
@@ -249,3 +250,25 @@ class Keys:
     def last_chunk(self, key: str) -> str:
         """The robot or process name a concrete key ends with."""
         return key.rsplit("/", 1)[-1]
+
+
+def pose_frame_messages(
+    keys: Keys,
+    source: str,
+    frame: int,
+    stamp: float,
+    poses: Mapping[str, tuple[float, float, float]],
+) -> list[tuple[str, bytes]]:
+    """One frame's messages in the order every pose source puts them (docs/protocol.md).
+
+    The whole frame first, as one `poses` message (the agents read every robot from it),
+    then one `pose` per robot; nothing at all for a frame with no tracked robot.
+    """
+    if not poses:
+        return []
+    together = PoseFrame(source=source, frame=frame, stamp=stamp, poses=dict(poses))
+    out = [(keys.poses(source), encode(together))]
+    for name, (x, y, yaw) in poses.items():
+        one = Pose(robot=name, x=x, y=y, yaw=yaw, stamp=stamp, frame=frame)
+        out.append((keys.pose(name), encode(one)))
+    return out

@@ -25,6 +25,7 @@ from swarm.protocol import (
     Status,
     decode,
     encode,
+    pose_frame_messages,
 )
 from tb3_driver.base import Telemetry, Watchdog
 from tb3_driver.sim import SimDriver
@@ -116,11 +117,20 @@ def formation_msg() -> bytes:
     return encode(Formation(formation="circle", version=1, offsets=OFFSETS))
 
 
-async def publish_poses(world: MemoryBus, robot: str, x: float, y: float, yaw: float) -> None:
+async def publish_poses(
+    world: MemoryBus, robot: str, x: float, y: float, yaw: float, frames: bool = True
+) -> None:
+    """As the mocap bridge does (`frames=False`: a source that publishes only pose/<robot>)."""
     frame = 0
     while True:
         frame += 1
-        world.put(KEYS.pose(robot), pose_msg(robot, frame, x, y, yaw))
+        if frames:
+            for key, payload in pose_frame_messages(
+                KEYS, "mocap", frame, 1.0, {robot: (x, y, yaw)}
+            ):
+                world.put(key, payload)
+        else:
+            world.put(KEYS.pose(robot), pose_msg(robot, frame, x, y, yaw))
         await asyncio.sleep(0.02)
 
 
@@ -220,6 +230,79 @@ def test_a_pose_frame_gives_every_robot_and_our_own_pose_once() -> None:
             world.put(KEYS.poses("mocap"), frame_msg(9, {"intruder": other}))
             await wait_until(lambda: rt.counters.spoofed == 1)
             assert "intruder" not in rt.others
+
+    asyncio.run(main())
+
+
+def test_a_frame_under_another_sources_key_is_spoofed_and_an_unnumbered_one_not_doubled() -> None:
+    async def main() -> None:
+        async with running() as (rt, _driver, world):
+            rt.on_frame(
+                KEYS.poses("mocap"),
+                encode(
+                    PoseFrame(source="world", frame=1, stamp=1.0, poses={"tb3_3": (0.0, 0.0, 0.0)})
+                ),
+            )
+            assert rt.counters.spoofed == 1 and "tb3_3" not in rt.others
+            # Frame number 0 cannot be told apart from the per-robot copy: our own pose is
+            # taken from pose/<self> only, the others from the frame.
+            rt.on_frame(
+                KEYS.poses("mocap"),
+                encode(
+                    PoseFrame(
+                        source="mocap",
+                        frame=0,
+                        stamp=1.0,
+                        poses={"tb3_1": (0.1, 0.0, 0.0), "tb3_3": (0.5, 0.0, 0.0)},
+                    )
+                ),
+            )
+            assert rt.pose is None and "tb3_3" in rt.others
+            # A pose of another robot on its own key does not reach us at all.
+            world.put(KEYS.pose("tb3_2"), pose_msg("tb3_2", 1))
+            world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 0, 0.1))
+            await wait_until(lambda: rt.pose is not None)
+            assert "tb3_2" not in rt.others
+
+    asyncio.run(main())
+
+
+def test_a_source_that_restarts_its_frame_numbers_is_followed_once_the_old_ones_are_stale() -> None:
+    async def main() -> None:
+        async with running() as (rt, _driver, _world):
+            loop = asyncio.get_running_loop()
+            frame = {"tb3_3": (0.5, 0.0, 0.0)}
+            rt.on_frame(KEYS.poses("mocap"), frame_msg(9000, frame))
+            rt.on_frame(KEYS.poses("mocap"), frame_msg(1, frame))  # Motive restarted
+            assert rt.counters.stale == 1
+            restart_at = loop.time() + CONFIG.timeouts.pose_s
+            while loop.time() <= restart_at:
+                await asyncio.sleep(0.02)
+            rt.on_frame(KEYS.poses("mocap"), frame_msg(2, {"tb3_3": (0.6, 0.0, 0.0)}))
+            seen = rt.others["tb3_3"].message
+            assert isinstance(seen, Pose) and (seen.frame, seen.x) == (2, 0.6)
+            assert rt.counters.stale == 1
+
+    asyncio.run(main())
+
+
+def test_with_its_own_pose_but_no_frames_the_robot_does_not_move() -> None:
+    # A source that publishes only pose/<robot> (or a frame key the access control denies)
+    # would leave the safety filter blind to the other robots.
+    async def main() -> None:
+        async with running() as (rt, driver, world):
+            world.put(KEYS.leader_formation, formation_msg())
+            world.put(KEYS.leader_state, leader_msg(1, (0.0, 0.0, 0.0, 1.0)))
+            poses = asyncio.create_task(publish_poses(world, "tb3_1", 0.0, 0.0, 0.0, frames=False))
+            await wait_until(lambda: rt.mode == "no-frames")
+            assert "pose frame" in rt.stop_reason
+            assert all(v == 0.0 and w == 0.0 for v, w in driver.sends)
+            poses.cancel()
+            poses = asyncio.create_task(publish_poses(world, "tb3_1", 0.0, 0.0, 0.0))
+            await wait_until(
+                lambda: rt.mode == "informed" and any(v != 0.0 for v, _ in driver.sends)
+            )
+            poses.cancel()
 
     asyncio.run(main())
 

@@ -26,6 +26,7 @@ from swarm.protocol import (
     Truth,
     decode,
     encode,
+    pose_frame_messages,
 )
 
 ALL_TYPES: list[type[Message]] = [
@@ -491,3 +492,16 @@ def test_keys_follow_the_documented_layout() -> None:
     assert k.truth == "swarm/lab/sim/truth"
     assert k.last_chunk(k.pose("tb3_9")) == "tb3_9"
     assert Keys().root == "swarm/default"
+
+
+def test_a_frame_goes_out_whole_first_then_robot_by_robot() -> None:
+    keys = Keys("lab")
+    poses = {"tb3_2": (0.5, -0.25, 1.0), "tb3_1": (0.0, 0.1, -2.0)}
+    out = pose_frame_messages(keys, "mocap", 42, 1.7e9, poses)
+    assert [k for k, _ in out] == [keys.poses("mocap"), keys.pose("tb3_2"), keys.pose("tb3_1")]
+    whole = decode(out[0][1], PoseFrame)
+    assert (whole.source, whole.frame, whole.stamp) == ("mocap", 42, 1.7e9)
+    assert whole.poses == poses
+    one = decode(out[1][1], Pose)
+    assert (one.robot, one.x, one.y, one.yaw, one.frame) == ("tb3_2", 0.5, -0.25, 1.0, 42)
+    assert pose_frame_messages(keys, "mocap", 43, 1.7e9, {}) == []  # nothing tracked: nothing

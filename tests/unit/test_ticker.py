@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from swarm.ticker import Histogram, LoopStats, Ticker
+from swarm.ticker import Histogram, LoopStats, Ticker, wall_clock_at
 
 RATE_HZ = 20.0  # a long period keeps ordinary scheduling jitter far from a deadline miss
 PERIOD = 1.0 / RATE_HZ
@@ -158,3 +158,13 @@ def test_loop_stats_fields() -> None:
     assert fields["ticks"] == 10 and fields["deadline_misses"] == 1
     assert fields["period_p50_ms"] == pytest.approx(20.0, abs=0.05)
     assert fields["tick_compute_p99_ms"] == pytest.approx(0.5, abs=0.05)
+
+
+def test_a_stamp_is_the_wall_clock_time_of_the_tick_not_of_the_read() -> None:
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        tick_now = loop.time() - 0.5  # a tick whose stamp is read half a second late
+        stamp = wall_clock_at(tick_now)
+        assert stamp == pytest.approx(time.time() - 0.5, abs=0.01)
+
+    asyncio.run(main())

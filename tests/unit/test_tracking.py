@@ -12,6 +12,7 @@ from pydantic import ValidationError
 
 from agent.formation import target
 from agent.tracking import (
+    HOLD_CREEP_MPS,
     MoveToPoseGains,
     TrackerState,
     TrackGains,
@@ -220,6 +221,20 @@ def test_inside_the_exit_band_a_static_target_is_approached_along_the_heading_on
     # A few millimetres to the side: no turn on the spot for it, the robot holds.
     beside = np.array([-gap * math.sin(0.3), gap * math.cos(0.3)])
     v, w, s = track(robot, beside, zero, zero, TRACK, TrackerState())
+    assert (v, w) == (0.0, 0.0) and s.holding
+
+
+def test_inside_the_band_a_small_error_is_crept_out_at_the_command_resolution() -> None:
+    # k_position x 2 mm would be 4 mm/s, which an OpenCR (0.01 m/s steps) rounds to zero.
+    zero = np.zeros(2)
+    robot = np.array([0.0, 0.0, 0.0])
+    assert TRACK.k_position * 0.002 < HOLD_CREEP_MPS
+    v, w, s = track(robot, np.array([0.002, 0.0]), zero, zero, TRACK, TrackerState())
+    assert (v, w) == (HOLD_CREEP_MPS, 0.0) and not s.holding
+    v, _, _ = track(robot, np.array([-0.002, 0.0]), zero, zero, TRACK, TrackerState())
+    assert v == -HOLD_CREEP_MPS
+    # Within hold_enter_m along the heading: it holds.
+    v, w, s = track(robot, np.array([TRACK.hold_enter_m / 2, 0.0]), zero, zero, TRACK, s)
     assert (v, w) == (0.0, 0.0) and s.holding
 
 
