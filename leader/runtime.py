@@ -90,6 +90,8 @@ class LeaderRuntime:
             m = decode(payload, PoseFrame)
         except ProtocolError:
             return
+        if m.source != self.keys.last_chunk(key):
+            return  # under another source's key: spoofed (docs/protocol.md)
         now = asyncio.get_running_loop().time()
         for robot, (x, y, _) in m.poses.items():
             if robot in self.robots:

@@ -219,7 +219,8 @@ def test_a_pose_frame_gives_every_robot_and_our_own_pose_once() -> None:
             seen_other = rt.others["tb3_3"].message
             assert isinstance(seen_other, Pose) and seen_other.yaw == 1.0
             # The same frame again by the per-robot key is nothing new, and no fault.
-            world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 7, 9.0))
+            rt.on_pose(KEYS.pose("tb3_1"), pose_msg("tb3_1", 7, 9.0))
+            assert rt.pose.message.x == 0.1 and rt.counters.stale == 0  # type: ignore[attr-defined]
             world.put(KEYS.pose("tb3_1"), pose_msg("tb3_1", 8, 0.15))
             await wait_until(lambda: rt.pose is not None and rt.pose.message.frame == 8)  # type: ignore[attr-defined]
             assert rt.counters.stale == 0

@@ -182,6 +182,9 @@ def test_the_leader_reads_robot_positions_from_pose_frames() -> None:
         rt = LeaderRuntime(bus, KEYS, plan, ROBOTS, 20.0, wait_for_robots=False, pace=PaceRule())
         stop = asyncio.Event()
         task = asyncio.create_task(rt.run(stop))
+        spoofed = PoseFrame(source="world", frame=2, stamp=1.0, poses={"tb3_1": (7.0, 7.0, 0.0)})
+        rt._on_frame(KEYS.poses("mocap"), encode(spoofed))  # under another source's key
+        assert rt.positions == {}
         poses = {"tb3_2": (0.5, -0.25, 1.0), "stranger": (9.0, 9.0, 0.0)}
         frame = PoseFrame(source="mocap", frame=3, stamp=1.0, poses=poses)
         loop = asyncio.get_running_loop()

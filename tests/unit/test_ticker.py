@@ -163,8 +163,10 @@ def test_loop_stats_fields() -> None:
 def test_a_stamp_is_the_wall_clock_time_of_the_tick_not_of_the_read() -> None:
     async def main() -> None:
         loop = asyncio.get_running_loop()
-        tick_now = loop.time() - 0.5  # a tick whose stamp is read half a second late
-        stamp = wall_clock_at(tick_now)
-        assert stamp == pytest.approx(time.time() - 0.5, abs=0.01)
+        wall_before, loop_before = time.time(), loop.time()
+        stamp = wall_clock_at(loop_before - 0.5)  # a tick whose stamp is read 0.5 s late
+        wall_after, loop_after = time.time(), loop.time()
+        # Exact bounds from the clock reads around the call, whatever the scheduling.
+        assert wall_before - 0.5 - (loop_after - loop_before) <= stamp <= wall_after - 0.5
 
     asyncio.run(main())
