@@ -36,6 +36,7 @@ class Seen:
     vel: tuple[float, float] = (math.nan, math.nan)
     stopped_since: float | None = None  # observer time the true velocity became zero
     max_err: float = 0.0  # since the last mark()
+    max_err_mode: str = ""  # the mode the agent reported with that error, for diagnosis
 
 
 @dataclass
@@ -57,7 +58,8 @@ class SwarmView:
             r = self.robot(str(ev["robot"]))
             r.seq, r.mode, r.err, r.state_at = int(ev["seq"]), str(ev["mode"]), ev["err"], t
             r.target = (float(ev["target"][0]), float(ev["target"][1]))
-            r.max_err = max(r.max_err, r.err)
+            if r.err > r.max_err:
+                r.max_err, r.max_err_mode = r.err, r.mode
         elif kind == "status":
             r = self.robot(str(ev["src"]))
             r.status, r.status_at = dict(ev["fields"]), t

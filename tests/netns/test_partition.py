@@ -183,6 +183,8 @@ def test_cut_link_stops_the_robot_others_go_on_and_it_rejoins(
     during = feed.read(
         lambda v: {
             "max_err": {r: v.robots[r].max_err for r in OTHERS},
+            "mode_at_max_err": {r: v.robots[r].max_err_mode for r in OTHERS},
+            "stop_reasons": {r: v.robots[r].status.get("stop_reason") for r in OTHERS},
             "in_formation": in_formation(v, OTHERS, TRACKING_M),
             "cut_stopped_since": v.robots[CUT].stopped_since,
             "cut_silent_s": v.last_t - v.robots[CUT].state_at,
