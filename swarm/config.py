@@ -217,6 +217,57 @@ class WorldSection(_Section):
     command_timeout_s: Positive = 0.5
 
 
+Point = tuple[float, float]
+
+
+class CircleObstacle(_Section):
+    center: Point
+    radius_m: Positive
+
+
+class PolygonObstacle(_Section):
+    """A simple polygon, vertices in order (either winding), not closed by repeating the first."""
+
+    points: Annotated[list[Point], Field(min_length=3)]
+
+    @model_validator(mode="after")
+    def _has_area(self) -> PolygonObstacle:
+        xs = [p[0] for p in self.points]
+        ys = [p[1] for p in self.points]
+        n = len(self.points)
+        twice_area = sum(xs[i] * ys[(i + 1) % n] - xs[(i + 1) % n] * ys[i] for i in range(n))
+        if abs(twice_area) < 1e-12:
+            raise ValueError("polygon has no area (collinear or repeated points)")
+        return self
+
+
+class ArenaSection(_Section):
+    """The floor the robots may use, in metres in the mocap frame, and its static obstacles.
+
+    The agent enforces the bounds as a geofence; navigation plans around the obstacles.
+    """
+
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+    circles: list[CircleObstacle] = Field(default_factory=list)
+    polygons: list[PolygonObstacle] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> ArenaSection:
+        if self.x_max <= self.x_min or self.y_max <= self.y_min:
+            raise ValueError("bounds need x_min < x_max and y_min < y_max")
+        return self
+
+    def contains(self, x: float, y: float, margin_m: float = 0.0) -> bool:
+        """Whether (x, y) lies inside the bounds shrunk by `margin_m` on every side."""
+        return (
+            self.x_min + margin_m <= x <= self.x_max - margin_m
+            and self.y_min + margin_m <= y <= self.y_max - margin_m
+        )
+
+
 class SwarmConfig(_Section):
     name: Name = "default"
     robots: Annotated[list[Robot], Field(min_length=1)]
@@ -228,6 +279,8 @@ class SwarmConfig(_Section):
     safety: SafetySection = SafetySection()
     leader: LeaderSection = LeaderSection()
     world: WorldSection = WorldSection()
+    # No arena means no geofence and no static obstacles (the sim supplies its own default).
+    arena: ArenaSection | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> SwarmConfig:

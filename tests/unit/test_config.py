@@ -319,3 +319,29 @@ def test_the_leader_must_be_at_rest_before_a_blind_robot_stops() -> None:
     slow_leader(data)
     data["timeouts"] = {"pose_s": 0.8}
     assert parse_config(data).leader.hold_after_s == 0.2
+
+
+def test_an_arena_is_optional_and_names_its_bad_fields() -> None:
+    data = default_config(2)
+    assert parse_config(data).arena is None
+    data["arena"] = {
+        "x_min": -2.0,
+        "x_max": 2.0,
+        "y_min": -1.0,
+        "y_max": 1.0,
+        "circles": [{"center": [0.5, 0.0], "radius_m": 0.1}],
+        "polygons": [{"points": [[0, 0], [1, 0], [1, 1]]}],
+    }
+    arena = parse_config(data).arena
+    assert arena is not None and arena.contains(1.9, 0.0) and not arena.contains(1.9, 0.0, 0.2)
+    data["arena"]["y_max"] = -1.0
+    with pytest.raises(ConfigError, match=r"arena: bounds need"):
+        parse_config(data)
+    data["arena"]["y_max"] = 1.0
+    data["arena"]["polygons"] = [{"points": [[0, 0], [1, 1], [2, 2]]}]
+    with pytest.raises(ConfigError, match=r"arena\.polygons\.0: polygon has no area"):
+        parse_config(data)
+    data["arena"]["polygons"] = []
+    data["arena"]["circles"] = [{"center": [0, 0], "radius_m": -1}]
+    with pytest.raises(ConfigError, match=r"arena\.circles\.0\.radius_m"):
+        parse_config(data)
