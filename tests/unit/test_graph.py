@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from swarm import graph
@@ -111,3 +111,56 @@ def test_erdos_renyi_extremes_and_validation() -> None:
         graph.erdos_renyi(4, -0.1, 0)
     # Different seeds give different graphs (for a graph with many possible edges).
     assert graph.erdos_renyi(20, 0.5, 1) != graph.erdos_renyi(20, 0.5, 2)
+
+
+@given(st.integers(2, 60), st.integers(1, 5))
+def test_a_ring_lattice_is_connected_with_bounded_degree(n: int, k: int) -> None:
+    a = graph.adjacency(n, graph.ring_lattice(n, k))
+    assert graph.is_connected(a)
+    assert graph.degree(a).max() <= 2 * k
+
+
+@st.composite
+def point_sets(draw: st.DrawFn) -> np.ndarray:
+    n = draw(st.integers(2, 40))
+    coords = st.floats(-5, 5, allow_nan=False)
+    pts = np.array([[draw(coords), draw(coords)] for _ in range(n)])
+    # Distinct points: a formation never puts two robots on one spot.
+    assume(len({(round(x, 6), round(y, 6)) for x, y in pts}) == n)
+    return pts
+
+
+@given(point_sets(), st.integers(1, 4))
+def test_k_nearest_links_every_node_to_its_nearest_and_is_connected(
+    pts: np.ndarray, k: int
+) -> None:
+    edges = graph.k_nearest(pts, k)
+    a = graph.adjacency(len(pts), edges)
+    assert graph.is_connected(a)
+    assert graph.degree(a).min() >= min(k, len(pts) - 1)
+
+
+def test_k_nearest_bridges_two_far_clusters_with_their_closest_pair() -> None:
+    left = [[0.0, 0.0], [0.3, 0.0], [0.0, 0.3]]
+    right = [[10.0, 0.0], [10.3, 0.0], [10.0, 0.3]]
+    edges = graph.k_nearest(np.array(left + right), 2)
+    crossing = [(i, j) for i, j in edges if (i < 3) != (j < 3)]
+    assert crossing == [(1, 3)]
+
+
+@given(point_sets())
+def test_delaunay_is_connected_and_planar_sized(pts: np.ndarray) -> None:
+    edges = graph.delaunay(pts)
+    assert graph.is_connected(graph.adjacency(len(pts), edges))
+    assert len(edges) <= max(1, 3 * len(pts) - 6)
+
+
+def test_delaunay_of_collinear_points_is_a_chain_in_order_along_the_line() -> None:
+    pts = np.array([[2.0, 2.0], [0.0, 0.0], [1.0, 1.0], [3.0, 3.0]])
+    assert graph.delaunay(pts) == [(0, 2), (0, 3), (1, 2)]
+
+
+def test_delaunay_of_a_square_grid_has_degree_at_most_eight() -> None:
+    pts = np.array([[i, j] for i in range(10) for j in range(10)], dtype=float)
+    a = graph.adjacency(100, graph.delaunay(pts))
+    assert graph.is_connected(a) and graph.degree(a).max() <= 8
