@@ -1,7 +1,11 @@
-"""The `swarm` command: the kernel's own commands, plus every component's, found by entry point.
+"""The `swarm` command: the kernel's own commands, plus the components', found by entry point.
 
-A component registers `register(app: typer.Typer) -> None` under the `swarm.cli` group and
-adds its commands there; the root imports no component by name.
+A component lists `register(app: typer.Typer) -> None` in the `swarm.cli` entry-point group
+once per command it adds, under that command's name. The root loads only the entry points
+named like the command being run, so a process imports the one component it runs; for
+`swarm`, `swarm --help` or a command nobody registered it loads them all, so the listing is
+complete. A component that fails to load is an error that names it, never a missing
+command. The root imports no component by name.
 """
 
 from __future__ import annotations
@@ -9,8 +13,10 @@ from __future__ import annotations
 import json
 import logging
 import signal
+import sys
 import threading
-from importlib.metadata import entry_points
+from collections.abc import Iterable, Sequence
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from typing import Annotated
 
@@ -78,20 +84,50 @@ def router(
     run_router(profile, stop)
 
 
-def _mount_components() -> None:
-    for ep in sorted(entry_points(group="swarm.cli"), key=lambda e: e.name):
+KERNEL_COMMANDS = frozenset({"check-config", "router"})
+GROUP = "swarm.cli"
+
+
+class ComponentLoadError(Exception):
+    """A component's commands could not be loaded or registered; the message names it."""
+
+
+def command_of(argv: Sequence[str]) -> str | None:
+    """The command named on the line: its first word that is not an option."""
+    return next((arg for arg in argv if not arg.startswith("-")), None)
+
+
+def select_components(found: Iterable[EntryPoint], command: str | None) -> list[EntryPoint]:
+    """The entry points to load for `command`, each `register` once (by its value)."""
+    if command in KERNEL_COMMANDS:
+        return []
+    candidates = sorted(found, key=lambda ep: (ep.name, ep.value))
+    named = [ep for ep in candidates if ep.name == command]
+    chosen: dict[str, EntryPoint] = {}
+    for ep in named or candidates:
+        chosen.setdefault(ep.value, ep)
+    return list(chosen.values())
+
+
+def mount_components(target: typer.Typer, chosen: Iterable[EntryPoint]) -> None:
+    for ep in chosen:
         try:
-            register = ep.load()
-        except Exception as exc:  # one broken plugin must not take the whole CLI down
-            logging.getLogger(__name__).warning("cannot load commands %r: %s", ep.name, exc)
-            continue
-        register(app)
+            ep.load()(target)
+        except Exception as exc:
+            raise ComponentLoadError(
+                f"cannot load the commands of {ep.name!r} ({ep.value}): {type(exc).__name__}: {exc}"
+            ) from exc
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> None:
+    args = list(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(message)s")
-    _mount_components()
-    app()
+    try:
+        mount_components(app, select_components(entry_points(group=GROUP), command_of(args)))
+    except ComponentLoadError as exc:
+        typer.echo(f"swarm: {exc}", err=True)
+        sys.exit(1)
+    app(args=args)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,8 @@ from typing import Literal
 
 from swarm.geometry import BURGER, DiffDriveLimits, saturate_wheels, unicycle_step
 
+# Where the OpenCR enumerates over USB (CDC ACM) when nothing renames it (deploy/udev does).
+DEFAULT_PORT = "/dev/ttyACM0"
 DEVICE_ID = 200
 BAUDRATE = 1_000_000
 PROTOCOL_VERSION = 2.0

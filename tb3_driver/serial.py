@@ -60,6 +60,7 @@ from tb3_driver.base import DriverError, Telemetry, user_options
 from tb3_driver.opencr import (
     BAUDRATE,
     CMD_ADDR,
+    DEFAULT_PORT,
     DEVICE_ID,
     FIELDS,
     MODEL_NUMBER,
@@ -78,8 +79,6 @@ from tb3_driver.opencr import (
 )
 
 log = logging.getLogger(__name__)
-
-DEFAULT_PORT = "/dev/ttyACM0"
 
 
 @dataclass(frozen=True)

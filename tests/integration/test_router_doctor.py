@@ -15,7 +15,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from swarm import doctor
+from doctor.cli import register
 from swarm.protocol import Keys, Status, encode
 
 pytestmark = pytest.mark.integration
@@ -42,7 +42,7 @@ def free_port() -> int:
 
 def app() -> typer.Typer:
     a = typer.Typer()
-    doctor.register(a)
+    register(a)
     a.command("noop")(lambda: None)
     return a
 

@@ -1,25 +1,28 @@
 """`swarm doctor`: the pure decisions, and the command on broken set-ups (no network here).
 
-The permission case does not rely on os.access, which always says yes to root (CI runs as
-root): a root or `--user` check is judged on the mode bits and ownership, which
-`bits_allow_rw` decides and which a chmod 000 file exercises for real.
+The serial robot's checks come from tb3_driver through the `swarm.doctor` entry point, so
+the command tests here also show that a back end's checks reach the report (their pure
+decisions are tested in test_tb3_checks.py). The permission case does not rely on
+os.access, which always says yes to root (CI runs as root): a root or `--user` check is
+judged on the mode bits and ownership, which a chmod 000 file exercises for real.
 """
 
 from __future__ import annotations
 
 import os
 import socket
-import stat
+from importlib.metadata import EntryPoint
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import pytest
 import typer
 from typer.testing import CliRunner
 
-from swarm import doctor
-from swarm.doctor import Account, Check, Requirement
+from doctor import checks, machine
+from doctor.checks import Check, Requirement
+from doctor.cli import register
+from swarm.checks import CheckContext
 
 SWARM = """
 name = "lab"
@@ -37,7 +40,7 @@ informed = ["tb3_1"]
 
 def app() -> typer.Typer:
     a = typer.Typer()
-    doctor.register(a)
+    register(a)
     a.command("noop")(lambda: None)  # keeps typer from collapsing to a single command
     return a
 
@@ -133,50 +136,79 @@ def test_a_healthy_simulated_robot_passes(tmp_path: Path) -> None:
 
 
 def test_each_failure_has_its_own_message(tmp_path: Path) -> None:
-    missing = doctor.check_port_exists("/dev/x", None, "No such file or directory")
-    who = Account("alice", 1000, frozenset({1000}), current=False)
-    denied = doctor.check_port_access("/dev/x", stat.S_IFCHR, 0, 20, who, None, ("root", "dialout"))
-    refused = doctor.check_endpoint("tcp/127.0.0.1:1", ConnectionRefusedError(), 1.0)
+    refused = checks.check_endpoint("tcp/127.0.0.1:1", ConnectionRefusedError(), 1.0)
+    gai = checks.check_endpoint("tcp/x.invalid:1", socket.gaierror(-2, "Name unknown"), 1.0)
+    no_driver = checks.check_driver("warp", None, ["sim"], None)
     invalid = run("--config", str(tmp_path / "none.toml"))
-    details = [missing.detail, denied.detail, refused.detail, line_of(invalid.output, "swarm file")]
-    keys = ["does not exist", "no read/write permission", "connection refused", "invalid swarm"]
+    details = [refused.detail, gai.detail, no_driver.detail, line_of(invalid.output, "swarm file")]
+    keys = ["connection refused", "does not resolve", "no back end named", "invalid swarm"]
     for i, key in enumerate(keys):
         assert key in details[i]
         assert all(key not in d for j, d in enumerate(details) if j != i)
 
 
-# --- the pure decisions ------------------------------------------------------------------
-
-R, W = stat.S_IRUSR | stat.S_IWUSR, stat.S_IRGRP | stat.S_IWGRP
+# --- a back end's own checks, through the entry point ------------------------------------
 
 
-@pytest.mark.parametrize(
-    ("mode", "uid", "gids", "ok"),
-    [
-        (0o600, 1000, {1000}, True),  # owner
-        (0o060, 1000, {1000}, False),  # owner class applies even when the group could
-        (0o660, 1001, {20}, True),  # group dialout
-        (0o600, 1001, {20}, False),
-        (0o666, 1001, {1001}, True),  # other
-        (0o664, 1001, {1001}, False),  # other may read but not write
-        (0o000, 0, {0}, False),  # root judged by the bits
-    ],
-)
-def test_bits_allow_rw(mode: int, uid: int, gids: set[int], ok: bool) -> None:
-    assert doctor.bits_allow_rw(stat.S_IFCHR | mode, 1000, 20, uid, frozenset(gids)) is ok
+def fake_entry_points(monkeypatch: pytest.MonkeyPatch, *eps: EntryPoint) -> None:
+    real = machine.entry_points
+
+    def entry_points(*, group: str) -> Any:
+        if group == machine.CHECKS_GROUP:
+            return list(eps)
+        return real(group=group)
+
+    monkeypatch.setattr(machine, "entry_points", entry_points)
 
 
-def test_access_prefers_the_kernels_answer_for_this_user() -> None:
-    me = Account("bob", 1001, frozenset({1001}), current=True)
-    # ACLs (udev's uaccess) can open a port that the bits keep closed: trust os.access.
-    ok = doctor.check_port_access("/dev/x", stat.S_IFCHR | 0o600, 0, 0, me, True, ("r", "r"))
-    assert ok.status == "OK"
-    no = doctor.check_port_access("/dev/x", stat.S_IFCHR | 0o666, 0, 0, me, False, ("root", "root"))
-    assert no.status == "FAIL" and "root would bypass" not in no.detail
-    in_group = doctor.check_port_access(
-        "/dev/x", stat.S_IFCHR | 0o660, 0, 20, me, None, ("root", "dialout")
+def contributed(ctx: CheckContext) -> list[Check]:
+    return [Check("warp coil", "WARN", f"{ctx.robot}: coil at {ctx.options['coil']}", "cool")]
+
+
+def broken(ctx: CheckContext) -> list[Check]:
+    raise RuntimeError("the coil probe fell over")
+
+
+def test_a_back_ends_checks_run_for_its_robot_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    here = f"{__name__}:contributed"
+    fake_entry_points(
+        monkeypatch,
+        EntryPoint("warp", here, machine.CHECKS_GROUP),
+        EntryPoint("sim", f"{__name__}:broken", machine.CHECKS_GROUP),
     )
-    assert in_group.fix.startswith("`sudo usermod -aG dialout bob`")
+    found = machine.back_end_checks(CheckContext("tb3_1", "warp", {"coil": "9 K"}))
+    assert found == [Check("warp coil", "WARN", "tb3_1: coil at 9 K", "cool")]
+    assert machine.back_end_checks(CheckContext("tb3_1", "dds", {})) == []
+
+
+def test_a_broken_contribution_is_a_failure_that_names_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    fake_entry_points(
+        monkeypatch,
+        EntryPoint("warp", f"{__name__}:broken", machine.CHECKS_GROUP),
+        EntryPoint("warp", "no_such_module_here:checks", machine.CHECKS_GROUP),
+    )
+    raised, missing = machine.back_end_checks(CheckContext("tb3_1", "warp", {}))
+    assert raised.status == "FAIL" and f"{__name__}:broken" in raised.detail
+    assert "RuntimeError: the coil probe fell over" in raised.detail
+    assert missing.status == "FAIL" and "no_such_module_here:checks" in missing.detail
+    assert "ModuleNotFoundError" in missing.detail
+
+
+def test_the_installed_back_ends_contribute_their_checks() -> None:
+    """The distribution's own entry points: serial, dds and zenoh-ros2 each have checks."""
+    from importlib.metadata import entry_points
+
+    names = {ep.name for ep in entry_points(group=machine.CHECKS_GROUP)}
+    drivers = {ep.name for ep in entry_points(group=machine.DRIVERS_GROUP)}
+    assert {"serial", "dds", "zenoh-ros2"} <= names <= drivers
+    (opts,) = machine.back_end_checks(CheckContext("tb3_1", "zenoh-ros2", {"flavour": "warp"}))
+    assert opts.name == "zenoh-ros2 options" and opts.status == "FAIL"
+    assert "flavour" in opts.detail
+
+
+# --- the pure decisions ------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
@@ -193,97 +225,94 @@ def test_access_prefers_the_kernels_answer_for_this_user() -> None:
     ],
 )
 def test_parse_endpoint(text: str, parsed: tuple[str, str, int] | None) -> None:
-    ep = doctor.parse_endpoint(text)
+    ep = checks.parse_endpoint(text)
     assert (None if ep is None else (ep.protocol, ep.host, ep.port)) == parsed
 
 
 def test_endpoint_errors_each_say_what_to_do() -> None:
-    gai = doctor.check_endpoint("tcp/nope.invalid:1", socket.gaierror(-2, "Name unknown"), 1.0)
+    gai = checks.check_endpoint("tcp/nope.invalid:1", socket.gaierror(-2, "Name unknown"), 1.0)
     assert "does not resolve" in gai.detail and "/etc/hosts" in gai.fix
-    slow = doctor.check_endpoint("tcp/127.0.0.1:1", TimeoutError(), 0.5)
+    slow = checks.check_endpoint("tcp/127.0.0.1:1", TimeoutError(), 0.5)
     assert "no answer within 0.5 s" in slow.detail and "firewall" in slow.fix
-    refused = doctor.check_endpoint("tcp/127.0.0.1:1", ConnectionRefusedError(), 1.0)
+    refused = checks.check_endpoint("tcp/127.0.0.1:1", ConnectionRefusedError(), 1.0)
     assert "swarm-router" in refused.fix
-    assert doctor.check_endpoint("tcp/127.0.0.1:1", None, 1.0).status == "OK"
+    assert checks.check_endpoint("tcp/127.0.0.1:1", None, 1.0).status == "OK"
 
 
 def test_clock_offset_is_reported_not_invented() -> None:
-    (off,) = doctor.check_clock({}, 0)
+    (off,) = checks.check_clock({}, 0)
     assert off.status == "SKIP" and "not measured" in off.detail
-    (quiet,) = doctor.check_clock({}, 2.0)
+    (quiet,) = checks.check_clock({}, 2.0)
     assert quiet.status == "SKIP" and "no other member's status heard in 2 s" in quiet.detail
-    far, near = doctor.check_clock({"tb3_2": [0.004, 0.0012, 0.002], "leader": [0.31, 0.2]}, 2)
+    far, near = checks.check_clock({"tb3_2": [0.004, 0.0012, 0.002], "leader": [0.31, 0.2]}, 2)
     assert far.status == "WARN" and "leader" in far.detail and "+200.0 ms" in far.detail
     assert near.status == "OK" and "+1.2 ms" in near.detail and "3 messages" in near.detail
 
 
 def test_requirements_from_metadata() -> None:
-    reqs = doctor.parse_requirements(
+    reqs = checks.parse_requirements(
         [
             "eclipse-zenoh<2,>=1.10",
             'dynamixel-sdk>=4.1; extra == "serial"',
             "typer[all]>=0.12",
             "swarm-formation[dds,serial]; extra == 'all'",
             'pywin32>=1; sys_platform == "win32"',
-        ]
+            'tomli>=2; python_version < "3.0"',
+            'pytest>=8; extra == "dev"',
+            'pyserial>=3.5; extra == "serial" and sys_platform == "win32"',
+            "not a requirement ((",
+        ],
+        extras=["serial", "dds", "dev", "all"],
     )
     assert reqs == [
         Requirement("eclipse-zenoh", "<2,>=1.10", None),
         Requirement("dynamixel-sdk", ">=4.1", "serial"),
         Requirement("typer", ">=0.12", None),
+        Requirement("pytest", ">=8", "dev"),
     ]
+    # A platform marker that holds here makes a core requirement of this machine.
+    (here,) = checks.parse_requirements(['numpy>=1.26; python_version >= "3"'])
+    assert here == Requirement("numpy", ">=1.26", None)
+    # An extra the distribution does not declare: no extra to give it to, so not checked.
+    assert checks.parse_requirements(['mcap>=1; extra == "record"'], extras=["dev"]) == []
 
 
 def test_package_verdicts() -> None:
     zen = Requirement("eclipse-zenoh", "<2,>=1.10", None)
-    assert doctor.check_package(zen, "1.10.2", None).status == "OK"
-    old = doctor.check_package(zen, "0.11.0", None)
+    assert checks.check_package(zen, "1.10.2", None).status == "OK"
+    old = checks.check_package(zen, "0.11.0", None)
     assert old.status == "FAIL" and "pip install 'eclipse-zenoh<2,>=1.10'" in old.fix
-    assert doctor.check_package(zen, None, None).status == "FAIL"
+    assert checks.check_package(zen, None, None).status == "FAIL"
+    assert checks.check_package(zen, "not-a-version", None).status == "FAIL"
     dxl = Requirement("dynamixel-sdk", ">=4.1", "serial")
-    assert doctor.check_package(dxl, None, None).status == "SKIP"
-    needed = doctor.check_package(dxl, None, "serial")
+    assert checks.check_package(dxl, None, None).status == "SKIP"
+    needed = checks.check_package(dxl, None, "serial")
     assert needed.status == "FAIL" and "swarm-formation[serial]" in needed.fix
-    assert doctor.check_python((3, 10, 4), ">=3.11").status == "FAIL"
-    assert doctor.check_python((3, 11, 7), ">=3.11").status == "OK"
+    assert checks.check_python((3, 10, 4), ">=3.11").status == "FAIL"
+    assert checks.check_python((3, 11, 7), ">=3.11").status == "OK"
+    assert checks.checked_extras(["sim", "serial"]) == {None, "sim", "serial"}
 
 
 def test_the_machine_has_what_the_project_requires() -> None:
-    checks = doctor.package_checks(None)
-    names = {c.name for c in checks}
+    found = machine.package_checks(None)
+    names = {c.name for c in found}
     assert {"python", "eclipse-zenoh", "numpy", "pydantic", "msgpack", "typer"} <= names
     assert {"dynamixel-sdk", "cyclonedds"} <= names  # optional, reported either way
-    assert all(c.status in ("OK", "SKIP") for c in checks), doctor.format_report(checks)
-
-
-def test_firmware_through_a_probe_or_skipped_with_the_reason() -> None:
-    info = SimpleNamespace(model="burger", firmware_version=4)
-    ok = doctor.check_firmware("/dev/opencr", lambda o: info, "", {})
-    assert ok.status == "OK" and ok.detail == "/dev/opencr: model burger, firmware version 4"
-    as_map = doctor.check_firmware("/dev/opencr", lambda o: {"firmware_version": 3}, "", {})
-    assert as_map.detail.endswith("firmware version 3")
-
-    def refuse(options: Any) -> Any:
-        raise RuntimeError(f"the OpenCR on {options['port']} runs firmware version 2")
-
-    bad = doctor.check_firmware("/dev/opencr", refuse, "", {"port": "/dev/opencr"})
-    assert bad.status == "FAIL" and "firmware version 2" in bad.detail
-    skipped = doctor.firmware_check("sim", "/dev/x", {})
-    assert skipped.status == "SKIP" and "no probe()" in skipped.detail
-    assert "swarm drive --driver serial" in skipped.fix
+    assert not names & {"pytest", "matplotlib", "ruff"}  # dev tools and figures are not
+    assert all(c.status in ("OK", "SKIP") for c in found), checks.format_report(found)
 
 
 def test_report_format_and_exit_code() -> None:
-    checks = [
+    found = [
         Check("python", "OK", "3.11.7"),
         Check("swarm file", "FAIL", "invalid swarm file:\nline two", "fix it"),
         Check("clock offset", "SKIP", "not measured"),
     ]
-    text = doctor.format_report(checks)
+    text = checks.format_report(found)
     lines = text.splitlines()
     assert lines[0] == "OK    python        3.11.7"
     assert lines[1] == "FAIL  swarm file    invalid swarm file:"
     assert lines[2].strip() == "line two" and lines[3].strip() == "fix: fix it"
     assert lines[-1] == "1 check(s) failed"
-    assert doctor.exit_code(checks) == 1
-    assert doctor.exit_code(checks[:1]) == 0
+    assert checks.exit_code(found) == 1
+    assert checks.exit_code(found[:1]) == 0
