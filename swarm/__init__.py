@@ -2,9 +2,12 @@
 
 Owns the wire protocol (key expressions, message models, codec), the swarm file, SE(2)
 geometry and differential-drive kinematics, graph algebra, the Zenoh adapter (`swarm.bus`)
-with its in-memory twin, and the `swarm` CLI root.
+with its in-memory twin, the record of a machine check (`swarm.checks`), and the `swarm`
+CLI root.
 
-May import: numpy, pydantic, msgpack, typer, and zenoh (only inside `swarm.bus`). It never
-imports a component (agent, leader, mocap_bridge, tb3_driver, sim): the CLI root finds
-their commands and the driver back ends through entry points.
+May import: numpy, pydantic, msgpack, typer, and zenoh (only inside `swarm.bus`). It
+imports no component and names none: the CLI root finds their commands through entry
+points. The roles and keys of the protocol (an agent's state, the leader's reference) are
+the wire's vocabulary, not packages. tests/unit/test_import_contract.py holds every
+package to what it may import.
 """

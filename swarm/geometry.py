@@ -1,7 +1,7 @@
 """SE(2) geometry and differential-drive kinematics (report eqs. 3.1-3.5), pure numpy.
 
 The Burger's constants come from ROBOTIS' published parameters (wheel radius and separation)
-and from the OpenCR firmware's real clamps, which are lower than the advertised 0.22 m/s.
+and from the clamps its motor board's firmware really applies, lower than the advertised 0.22 m/s.
 """
 
 from __future__ import annotations

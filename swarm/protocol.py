@@ -60,7 +60,7 @@ class Message(BaseModel):
 
 
 class Pose(Message):
-    """A robot's measured pose, from the mocap bridge or the sim world."""
+    """A robot's measured pose, from motion capture or a simulated world."""
 
     kind: ClassVar[str] = "pose"
     robot: Name
@@ -73,10 +73,10 @@ class Pose(Message):
 
 
 class PoseFrame(Message):
-    """Every tracked robot's pose from one mocap frame (or sim world tick), in one message.
+    """Every tracked robot's pose from one motion-capture frame (or simulated tick), in one message.
 
     Published beside the per-robot `pose/<robot>` messages, first: a subscriber that needs
-    every robot (an agent's safety filter) takes one sample per frame instead of one per
+    every robot (collision avoidance) takes one sample per frame instead of one per
     robot, and the last robot of a big frame is not delivered after all the others.
     """
 
@@ -125,7 +125,7 @@ class Formation(Message):
 
 
 class Command(Message):
-    """Body velocities for a simulated robot (the sim driver's wire format)."""
+    """Body velocities for a simulated robot (the wire format of its driver)."""
 
     kind: ClassVar[str] = "cmd"
     robot: Name
@@ -152,7 +152,7 @@ class Status(Message):
 
 
 class Truth(Message):
-    """The sim world's ground truth: every robot's exact pose and applied (v, w)."""
+    """A simulated world's ground truth: every robot's exact pose and applied (v, w)."""
 
     kind: ClassVar[str] = "truth"
     stamp: Finite
@@ -161,7 +161,7 @@ class Truth(Message):
 
 
 class Fault(Message):
-    """A fault the sim injects into one process's bus (see swarm.bus.FaultyBus)."""
+    """A fault injected into one process's bus in a simulated run (see swarm.bus.FaultyBus)."""
 
     kind: ClassVar[str] = "fault"
     target: Name
@@ -261,7 +261,7 @@ def pose_frame_messages(
 ) -> list[tuple[str, bytes]]:
     """One frame's messages in the order every pose source puts them (docs/protocol.md).
 
-    The whole frame first, as one `poses` message (the agents read every robot from it),
+    The whole frame first, as one `poses` message (a subscriber reads every robot from it),
     then one `pose` per robot; nothing at all for a frame with no tracked robot.
     """
     if not poses:

@@ -26,7 +26,7 @@ class BusProfile:
     lease_ms: int = 1000
     timestamping: bool = True
     # Express: every put leaves at once, unbatched (lowest latency for one message). A
-    # process that publishes bursts (the mocap bridge: the frame, then one put per robot) is
+    # process that publishes bursts (a frame of poses, then one put per robot) is
     # faster with it off, as Zenoh then batches the burst into fewer writes.
     express: bool = True
     # (key, Hz): samples of `key` reach this process at most that often; Zenoh drops the
@@ -58,7 +58,7 @@ class BusProfile:
 
     @classmethod
     def client_of(cls, *endpoints: str) -> BusProfile:
-        """A client of one or more routers (lab router on the mocap PC, for instance)."""
+        """A client of one or more routers (the lab's router, for instance)."""
         return cls(mode="client", connect=tuple(endpoints))
 
     @classmethod
