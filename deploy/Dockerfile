@@ -20,6 +20,7 @@ COPY leader ./leader
 COPY mocap_bridge ./mocap_bridge
 COPY tb3_driver ./tb3_driver
 COPY sim ./sim
+COPY doctor ./doctor
 # Extras, comma-separated (serial, dds, figures, record); none for the simulated swarm.
 ARG EXTRAS=""
 # Every dependency has a binary wheel for amd64 and arm64, so no compiler is needed;

@@ -34,8 +34,7 @@ def swarm_app() -> typer.Typer:
     app = typer.Typer()
     app.command("check-config")(root.check_config)
     app.command("router")(root.router)
-    for ep in entry_points(group="swarm.cli"):
-        ep.load()(app)
+    root.mount_components(app, root.select_components(entry_points(group="swarm.cli"), None))
     return app
 
 
