@@ -59,10 +59,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm.config import ControlSection
 from swarm.geometry import FloatArray, wrap_angle
 
 THETA = 2  # index of the orientation in xi
-SELF_WEIGHT = 1.0
+SELF_WEIGHT = ControlSection().self_weight  # the swarm file's default (control.self_weight)
 
 
 @dataclass(frozen=True)

@@ -53,35 +53,48 @@ from typing import Literal
 
 import numpy as np
 
+from swarm.config import EstimatorSection, SwarmConfig, TimeoutsSection
 from swarm.geometry import FloatArray, unicycle_step, wrap_angle
 
 Status = Literal["tracking", "predicting", "lost"]
 Reason = Literal["init", "ok", "late", "reinit", "reset", "jump", "gate", "stale", "invalid"]
 
-CHI2_3DOF_999 = 16.27  # 99.9 % quantile of chi-square with 3 degrees of freedom
+# The swarm file's models hold the defaults; this module only reads them. The chi-square
+# gate's default is the 99.9 % quantile with 3 degrees of freedom.
+_SHIPPED = EstimatorSection()
+_SHIPPED_TIMEOUTS = TimeoutsSection()
 
 
 @dataclass(frozen=True)
 class FilterConfig:
-    gap_limit_s: float = 0.5  # beyond this without an accepted pose: "lost", the robot stops
-    tracking_age_s: float = 0.1  # an accepted pose younger than this: "tracking"
-    history_s: float = 0.25  # how far back a late measurement is applied at its own time
-    measurement_std_m: float = 0.002
-    measurement_std_rad: float = 0.005
+    """The filter's parameters. The defaults are the swarm file's (`swarm.config`); a running
+    agent's come from its swarm file through `from_config`."""
+
+    # Beyond this without an accepted pose: "lost", the robot stops (`timeouts.pose_s`).
+    gap_limit_s: float = _SHIPPED_TIMEOUTS.pose_s
+    tracking_age_s: float = _SHIPPED.tracking_age_s  # an accepted pose younger: "tracking"
+    history_s: float = _SHIPPED.history_s  # how far back a late measurement is applied in time
+    measurement_std_m: float = _SHIPPED.measurement_std_m
+    measurement_std_rad: float = _SHIPPED.measurement_std_rad
     # Process noise: velocity errors as white noise, std = floor + ratio * |commanded|.
-    speed_noise_mps: float = 0.01
-    speed_noise_ratio: float = 0.2
-    turn_noise_radps: float = 0.05
-    turn_noise_ratio: float = 0.2
+    speed_noise_mps: float = _SHIPPED.speed_noise_mps
+    speed_noise_ratio: float = _SHIPPED.speed_noise_ratio
+    turn_noise_radps: float = _SHIPPED.turn_noise_radps
+    turn_noise_ratio: float = _SHIPPED.turn_noise_ratio
     # Physical jump bound: what the robot can do between two accepted poses, plus margins.
-    max_speed_mps: float = 0.3
-    max_turn_radps: float = 4.0
-    jump_margin_m: float = 0.03
-    jump_margin_rad: float = 0.3
-    gate_chi2: float = CHI2_3DOF_999
-    reset_after_rejections: int = 10
-    max_noise_scale: float = 10.0  # at most this times the configured measurement std
-    noise_adapt_rate: float = 0.01  # per pose: ~100 poses to follow a change in noise
+    max_speed_mps: float = _SHIPPED.max_speed_mps
+    max_turn_radps: float = _SHIPPED.max_turn_radps
+    jump_margin_m: float = _SHIPPED.jump_margin_m
+    jump_margin_rad: float = _SHIPPED.jump_margin_rad
+    gate_chi2: float = _SHIPPED.gate_chi2
+    reset_after_rejections: int = _SHIPPED.reset_after_rejections
+    max_noise_scale: float = _SHIPPED.max_noise_scale  # times the configured measurement std
+    noise_adapt_rate: float = _SHIPPED.noise_adapt_rate  # per pose: 0.01 follows in ~100
+
+    @classmethod
+    def from_config(cls, config: SwarmConfig) -> FilterConfig:
+        est = config.estimator.model_dump(exclude={"max_latency_s"})
+        return cls(gap_limit_s=config.timeouts.pose_s, **est)
 
 
 def check_config(c: FilterConfig) -> list[str]:

@@ -83,22 +83,11 @@ class AgentRuntime:
         self.ticker = Ticker(config.control.rate_hz)
         self.dt = 1.0 / config.control.rate_hz
         self.limits = config.limits.diff_drive()
-        c = config.control
-        self.track_gains = TrackGains(**c.trajectory.model_dump())
-        self.mtp_gains = MoveToPoseGains(**c.move_to_pose.model_dump())
-
-        est = config.estimator.model_dump(exclude={"max_latency_s"})
-        self.pose_filter = PoseFilter(FilterConfig(gap_limit_s=config.timeouts.pose_s, **est))
+        self.track_gains = TrackGains.from_config(config)
+        self.mtp_gains = MoveToPoseGains.from_config(config)
+        self.pose_filter = PoseFilter(FilterConfig.from_config(config))
         sf = config.safety
-        self.safety = SafetyParams(
-            limits=self.limits,
-            look_ahead_m=sf.look_ahead_m,
-            min_distance_m=sf.min_distance_m,
-            gamma=sf.gamma,
-            sensing_range_m=sf.sensing_range_m,
-            deadlock_ratio=sf.deadlock_ratio,
-            escape_angle_rad=math.radians(sf.escape_angle_deg),
-        )
+        self.safety = SafetyParams.from_config(config)
         problems = check_params(self.safety) if sf.enabled else []
         if problems:
             raise ValueError(f"agent {robot}: " + "; ".join(problems))

@@ -52,23 +52,44 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from swarm.geometry import BURGER, DiffDriveLimits, FloatArray, rot2, saturate_wheels
+from swarm.config import LimitsSection, SafetySection, SwarmConfig
+from swarm.geometry import DiffDriveLimits, FloatArray, rot2, saturate_wheels
 
 FEAS_TOL = 1e-9  # m/s on unit-normal rows: round-off allowance when checking a vertex
 ACTIVE_TOL = 1e-6  # a constraint within this of its bound counts as active
 _PARALLEL = 1e-12
+MIN_NOMINAL_MPS = 0.01  # a nominal point speed below this is a stop, not a deadlock
+
+# The swarm file's models hold the defaults; these classes only read them.
+_SHIPPED = SafetySection()
+_SHIPPED_LIMITS = LimitsSection().diff_drive()
 
 
 @dataclass(frozen=True)
 class SafetyParams:
-    limits: DiffDriveLimits = BURGER
-    look_ahead_m: float = 0.05
-    min_distance_m: float = 0.22  # between centres: 2 x Burger radius (0.105) + 1 cm
-    gamma: float = 2.0  # 1/s: how fast a pair may use up its margin
-    sensing_range_m: float = 1.0
-    deadlock_ratio: float = 0.5
-    escape_angle_rad: float = math.radians(80.0)
-    min_nominal_mps: float = 0.01  # a nominal point speed below this is a stop, not a deadlock
+    """The filter's parameters. The defaults are the swarm file's (`swarm.config`); a
+    running agent's come from its swarm file through `from_config`."""
+
+    limits: DiffDriveLimits = _SHIPPED_LIMITS
+    look_ahead_m: float = _SHIPPED.look_ahead_m
+    min_distance_m: float = _SHIPPED.min_distance_m  # between centres
+    gamma: float = _SHIPPED.gamma  # 1/s: how fast a pair may use up its margin
+    sensing_range_m: float = _SHIPPED.sensing_range_m
+    deadlock_ratio: float = _SHIPPED.deadlock_ratio
+    escape_angle_rad: float = math.radians(_SHIPPED.escape_angle_deg)
+
+    @classmethod
+    def from_config(cls, config: SwarmConfig) -> SafetyParams:
+        sf = config.safety
+        return cls(
+            limits=config.limits.diff_drive(),
+            look_ahead_m=sf.look_ahead_m,
+            min_distance_m=sf.min_distance_m,
+            gamma=sf.gamma,
+            sensing_range_m=sf.sensing_range_m,
+            deadlock_ratio=sf.deadlock_ratio,
+            escape_angle_rad=math.radians(sf.escape_angle_deg),
+        )
 
     @property
     def barrier_distance_m(self) -> float:
@@ -120,11 +141,16 @@ class Other:
 class MotionTracker:
     """Point velocities of the others, by differencing their poses across a short window.
 
-    The window (default 0.1 s) trades noise for lag: with 2 mm pose noise a single 8 ms
-    frame difference would be +- 0.35 m/s, over 0.1 s it is about 0.03 m/s.
+    The window (`safety.velocity_window_s`) trades noise for lag: with 2 mm pose noise a
+    single 8 ms frame difference would be +- 0.35 m/s, over 0.1 s it is about 0.03 m/s.
     """
 
-    def __init__(self, look_ahead_m: float, window_s: float = 0.1, max_age_s: float = 0.3):
+    def __init__(
+        self,
+        look_ahead_m: float,
+        window_s: float = _SHIPPED.velocity_window_s,
+        max_age_s: float = 0.3,
+    ):
         self.look_ahead_m = look_ahead_m
         self.window_s = window_s
         self.max_age_s = max_age_s
@@ -364,7 +390,7 @@ def safe_command(
     speed_nom = float(np.hypot(*z_nom))
     binding = np.abs(a_b @ z - b[len(b_w) :]) < ACTIVE_TOL
     if (
-        speed_nom > p.min_nominal_mps
+        speed_nom > MIN_NOMINAL_MPS
         and bool(binding.any())
         and float(np.hypot(*z)) < p.deadlock_ratio * speed_nom
     ):

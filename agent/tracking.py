@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm.config import ControlSection, SwarmConfig
 from swarm.geometry import DiffDriveLimits, FloatArray, saturate_wheels, wrap_angle
 
 FORWARD_FLIP_COS = -0.2  # flip drive direction only when u is > ~100 deg off the current one
@@ -42,6 +43,9 @@ STARTING_ACCEL_MPS2 = 0.002  # a static target accelerating this much is about t
 # The OpenCR takes speeds in 0.01 m/s steps: a slower creep would round to a standstill short
 # of the slot. At a 50 Hz loop this is 0.2 mm per tick, fine enough to stop within 1 mm.
 HOLD_CREEP_MPS = 0.01
+
+# The swarm file's models hold the gains' defaults; these classes only read them.
+_SHIPPED = ControlSection()
 
 
 @dataclass(frozen=True)
@@ -52,19 +56,31 @@ class TrackerState:
 
 @dataclass(frozen=True)
 class TrackGains:
-    k_position: float
-    k_heading: float
-    hold_enter_m: float
-    hold_exit_m: float
+    """`track`'s gains: the swarm file's `control.trajectory` (defaults and `from_config`)."""
+
+    k_position: float = _SHIPPED.trajectory.k_position
+    k_heading: float = _SHIPPED.trajectory.k_heading
+    hold_enter_m: float = _SHIPPED.trajectory.hold_enter_m
+    hold_exit_m: float = _SHIPPED.trajectory.hold_exit_m
+
+    @classmethod
+    def from_config(cls, config: SwarmConfig) -> TrackGains:
+        return cls(**config.control.trajectory.model_dump())
 
 
 @dataclass(frozen=True)
 class MoveToPoseGains:
-    k_rho: float
-    k_alpha: float
-    k_beta: float
-    position_tolerance_m: float
-    heading_tolerance_rad: float
+    """`move_to_pose`'s gains: the swarm file's `control.move_to_pose` (the report's)."""
+
+    k_rho: float = _SHIPPED.move_to_pose.k_rho
+    k_alpha: float = _SHIPPED.move_to_pose.k_alpha
+    k_beta: float = _SHIPPED.move_to_pose.k_beta
+    position_tolerance_m: float = _SHIPPED.move_to_pose.position_tolerance_m
+    heading_tolerance_rad: float = _SHIPPED.move_to_pose.heading_tolerance_rad
+
+    @classmethod
+    def from_config(cls, config: SwarmConfig) -> MoveToPoseGains:
+        return cls(**config.control.move_to_pose.model_dump())
 
 
 def move_to_pose(

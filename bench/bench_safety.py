@@ -4,7 +4,8 @@ Run: `python bench/bench_safety.py`; prints the figures and writes bench/results
 Target: `safe_command` under 1 ms with 8 robots in range (p99, one core). The closed-loop
 part repeats the issue's acceptance in pure form (8 robots cross a 1 m circle: every pair
 >= 0.2 m apart, every robot arrives), with a go-to-goal nominal and with the agent's own
-tracker (`agent.tracking.track` + `limit`) as nominal.
+tracker (`agent.tracking.track` + `limit`) as nominal. Every parameter is the shipped one:
+what a default swarm file gives a running agent.
 """
 
 from __future__ import annotations
@@ -19,15 +20,18 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.estimator import PoseFilter
+from agent.estimator import FilterConfig, PoseFilter
 from agent.safety import Other, SafetyParams, safe_command
 from agent.tracking import TrackerState, TrackGains, limit, track
-from swarm.geometry import BURGER, rot2, unicycle_step
+from swarm.config import default_config, parse_config
+from swarm.geometry import rot2, unicycle_step
 
 TARGET_US = 1000.0
-DT = 0.02
 RESULT = Path(__file__).resolve().parent / "results" / "safety.md"
-P = SafetyParams()
+SHIPPED = parse_config(default_config(8))
+DT = 1.0 / SHIPPED.control.rate_hz
+P = SafetyParams.from_config(SHIPPED)
+GAINS = TrackGains.from_config(SHIPPED)
 
 
 def timed(fn: Callable[[], object], n: int = 3000) -> tuple[float, float, float]:
@@ -52,7 +56,7 @@ def ring(n: int, radius: float, coop: bool = True) -> list[Other]:
 
 
 def filter_tick() -> Callable[[], object]:
-    f = PoseFilter()
+    f = PoseFilter(FilterConfig.from_config(SHIPPED))
     state = {"t": 0.0}
     f.update(0.0, 0.0, 0.0, 0.0)
 
@@ -114,15 +118,13 @@ def point_goal(
     return float(z[0]), float(z[1]) / P.look_ahead_m
 
 
-GAINS = TrackGains(k_position=2.0, k_heading=6.0, hold_enter_m=0.001, hold_exit_m=0.010)
-
-
 def agent_tracker(
     i: int, pose: np.ndarray, goal: np.ndarray, st: list[TrackerState], prev: tuple[float, float]
 ) -> tuple[float, float]:
     zero = np.zeros(2)
     v, w, st[i] = track(pose, goal, zero, zero, GAINS, st[i])
-    return limit(v, w, prev, DT, BURGER, 1.0, 8.0)
+    lim = SHIPPED.limits
+    return limit(v, w, prev, DT, P.limits, lim.max_linear_accel_mps2, lim.max_angular_accel_radps2)
 
 
 def swap(nominal: Nominal, jitter: float, seed: int, bound_s: float = 90.0) -> dict[str, float]:
@@ -196,9 +198,17 @@ def main() -> int:
     lines = [
         "# Safety filter and pose filter",
         "",
-        f"`python bench/bench_safety.py` - one core, Python {platform.python_version()} on "
+        f"`python bench/bench_safety.py`, {time.strftime('%Y-%m-%d')} - one core, Python "
+        f"{platform.python_version()} on "
         f"{platform.machine()}, numpy {np.__version__}, load average "
         f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores. 3000 timed calls per case.",
+        "",
+        f"Parameters: the shipped defaults (a default swarm file): look-ahead "
+        f"{P.look_ahead_m * 100:g} cm, min distance {P.min_distance_m:g} m between centres, "
+        f"gamma {P.gamma:g} /s, sensing range {P.sensing_range_m:g} m, deadlock escape "
+        f"{math.degrees(P.escape_angle_rad):g} deg below {P.deadlock_ratio:g} of the nominal; "
+        f"tracker k_position {GAINS.k_position:g} /s, k_heading {GAINS.k_heading:g} /s; "
+        f"{SHIPPED.control.rate_hz:g} Hz.",
         "",
         "## Cost per call",
         "",
@@ -209,10 +219,11 @@ def main() -> int:
         f"Target: `safe_command` p99 < {TARGET_US:.0f} us with 8 robots in range: "
         f"{'met' if ok_time else 'NOT met'} (worst p99 {worst_p99:.0f} us).",
         "",
-        "## 8 robots crossing a 1 m circle to the antipodal points (pure closed loop, 50 Hz)",
+        "## 8 robots crossing a 1 m circle to the antipodal points (pure closed loop)",
         "",
         "Start positions jittered by the given std (m). Arrived: centre within 6 cm of the goal "
-        "(the go-to-goal law steers the look-ahead point, 5 cm ahead of the centre, onto it).",
+        f"(the go-to-goal law steers the look-ahead point, {P.look_ahead_m * 100:g} cm ahead of "
+        "the centre, onto it).",
         "",
         "| nominal | jitter m | seed | min separation m | arrived | last arrival s | relaxed |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",

@@ -31,27 +31,43 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm.config import LimitsSection, SafetySection, SwarmConfig
 from swarm.geometry import FloatArray, formation_points
 
 Vec4 = tuple[float, float, float, float]
 XiAt = Callable[[float], Vec4]  # xi_d at a trajectory time
 
+# Clear of a dead robot by the safety filter's distance and this margin; slots no faster
+# than this share of a wheel's top speed, leaving the rest for turning.
+CLEARANCE_MARGIN_M = 0.08
+SLOT_SPEED_SHARE = 0.85
+# The swarm file's models hold the defaults these derive from.
+_SHIPPED_SAFETY = SafetySection()
+_SHIPPED_LIMITS = LimitsSection()
+
 
 @dataclass(frozen=True)
 class AvoidRule:
-    clearance_m: float = 0.3  # for_robots() of the Burger's defaults (0.22 m, 0.21 m/s)
+    """Defaults: `for_robots` of the swarm file's defaults; `from_config` of a swarm file."""
+
+    clearance_m: float = _SHIPPED_SAFETY.min_distance_m + CLEARANCE_MARGIN_M
     horizon_s: float = 10.0
     step_s: float = 0.1
     ramp_s: float = 6.0
     check_s: float = 0.5
-    max_speed_mps: float = 0.1785
+    max_speed_mps: float = SLOT_SPEED_SHARE * _SHIPPED_LIMITS.max_wheel_speed_mps
     factors: tuple[float, ...] = tuple(round(0.5 + 0.05 * i, 2) for i in range(31))  # 0.5-2
 
     @classmethod
     def for_robots(cls, min_distance_m: float, max_wheel_speed_mps: float) -> AvoidRule:
-        """Clear of a dead robot by the safety filter's distance and a margin; slots no
-        faster than 85 % of a wheel's top speed, leaving the rest for turning."""
-        return cls(clearance_m=min_distance_m + 0.08, max_speed_mps=0.85 * max_wheel_speed_mps)
+        return cls(
+            clearance_m=min_distance_m + CLEARANCE_MARGIN_M,
+            max_speed_mps=SLOT_SPEED_SHARE * max_wheel_speed_mps,
+        )
+
+    @classmethod
+    def from_config(cls, config: SwarmConfig) -> AvoidRule:
+        return cls.for_robots(config.safety.min_distance_m, config.limits.max_wheel_speed_mps)
 
 
 @dataclass(frozen=True)

@@ -93,18 +93,8 @@ def leader(
         b = await open_bus(parse_bus(bus))
         try:
             lead = cfg.leader
-            pace = (
-                PaceRule(
-                    lead.hold_after_s, lead.hold_ramp_s, lead.hold_give_up_s, lead.hold_resume_s
-                )
-                if lead.hold_for_poses
-                else None
-            )
-            avoid = (
-                AvoidRule.for_robots(cfg.safety.min_distance_m, cfg.limits.max_wheel_speed_mps)
-                if lead.avoid_dead_robots
-                else None
-            )
+            pace = PaceRule.from_config(cfg) if lead.hold_for_poses else None
+            avoid = AvoidRule.from_config(cfg) if lead.avoid_dead_robots else None
             runtime = LeaderRuntime(
                 b,
                 Keys(cfg.name),
@@ -114,6 +104,7 @@ def leader(
                 wait_for_robots=wait_for_robots,
                 pace=pace,
                 avoid=avoid,
+                pose_fresh_s=cfg.timeouts.pose_s,
             )
             await runtime.run(stop)
         finally:

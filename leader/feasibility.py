@@ -38,7 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from leader.motions import Jet, ManySampler, TimeWarp, sample_array
-from swarm.geometry import BURGER, FloatArray
+from swarm.config import LimitsSection
+from swarm.geometry import FloatArray
 
 # The retiming aims at `margin` x limit and accepts up to (margin + this) x limit.
 CHECK_TOLERANCE = 0.05
@@ -48,18 +49,23 @@ SMOOTH_S = 0.25
 MIN_RATE = 1e-4
 MAX_ROUNDS = 15
 _STILL_MPS = 1e-4
+# The reference may use this share of the agent's own acceleration limits, so that a
+# tracker still has room to correct errors.
+ACCEL_SHARE = 0.5
+# The swarm file's models hold the defaults these derive from.
+_SHIPPED_LIMITS = LimitsSection()
 
 
 @dataclass(frozen=True)
 class Limits:
-    """What the leader promises the robots. The Burger's wheel clamp and half track; the two
-    acceleration limits are half the agent's own acceleration limits (swarm file defaults
-    1.0 m/s^2 and 8 rad/s^2), so a tracker still has room to correct errors."""
+    """What the leader promises the robots: the wheel clamp and half track, and
+    `ACCEL_SHARE` of the agent's acceleration limits, all from the swarm file's `limits`
+    defaults; a formation file's `[limits]` may set others."""
 
-    max_wheel_mps: float = BURGER.max_wheel_speed_mps
-    half_track_m: float = BURGER.wheel_separation_m / 2
-    max_accel_mps2: float = 0.5
-    max_angular_accel_radps2: float = 4.0
+    max_wheel_mps: float = _SHIPPED_LIMITS.max_wheel_speed_mps
+    half_track_m: float = _SHIPPED_LIMITS.wheel_separation_m / 2
+    max_accel_mps2: float = ACCEL_SHARE * _SHIPPED_LIMITS.max_linear_accel_mps2
+    max_angular_accel_radps2: float = ACCEL_SHARE * _SHIPPED_LIMITS.max_angular_accel_radps2
     margin: float = 0.8
 
     def __post_init__(self) -> None:

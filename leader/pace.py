@@ -27,13 +27,25 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from swarm.config import LeaderSection, SwarmConfig
+
+# The swarm file's models hold the defaults; this class only reads them.
+_SHIPPED = LeaderSection()
+
 
 @dataclass(frozen=True)
 class PaceRule:
-    after_s: float = 0.1
-    ramp_s: float = 0.4
-    give_up_s: float = 5.0
-    resume_s: float = 1.0
+    """The swarm file's `leader.hold_*` (defaults and `from_config`)."""
+
+    after_s: float = _SHIPPED.hold_after_s
+    ramp_s: float = _SHIPPED.hold_ramp_s
+    give_up_s: float = _SHIPPED.hold_give_up_s
+    resume_s: float = _SHIPPED.hold_resume_s
+
+    @classmethod
+    def from_config(cls, config: SwarmConfig) -> PaceRule:
+        lead = config.leader
+        return cls(lead.hold_after_s, lead.hold_ramp_s, lead.hold_give_up_s, lead.hold_resume_s)
 
 
 def blind_robots(ages: Mapping[str, float], rule: PaceRule) -> list[str]:

@@ -19,6 +19,7 @@ from leader.gather import GatherGate, assign_slots, slot_errors
 from leader.pace import Pace, PaceRule, blind_robots
 from leader.reference import Plan
 from swarm.bus import Bus, Subscription
+from swarm.config import LeaderSection, TimeoutsSection
 from swarm.geometry import wrap_angle
 from swarm.protocol import (
     Formation,
@@ -34,7 +35,6 @@ from swarm.ticker import Ticker, wall_clock_at
 
 FORMATION_PERIOD_S = 0.5
 STATUS_PERIOD_S = 1.0
-POSE_FRESH_S = 0.5  # an older pose does not show a robot in its slot
 OBSTACLE_FORGET_S = 5.0  # a dead robot unseen this long was carried away
 
 
@@ -45,17 +45,19 @@ class LeaderRuntime:
         keys: Keys,
         plan: Plan,
         robots: list[str],
-        rate_hz: float = 20.0,
+        rate_hz: float = LeaderSection().rate_hz,
         wait_for_robots: bool = True,
         name: str = "leader",
         pace: PaceRule | None = None,
         avoid: AvoidRule | None = None,
+        pose_fresh_s: float = TimeoutsSection().pose_s,
     ) -> None:
         self.bus = bus
         self.keys = keys
         self.plan = plan
         self.robots = robots
         self.name = name
+        self.pose_fresh_s = pose_fresh_s  # an older pose does not show a robot in its slot
         self.ticker = Ticker(rate_hz)
         self.alive: set[str] = set()
         self.wait_for_robots = wait_for_robots
@@ -120,7 +122,9 @@ class LeaderRuntime:
         return self.gate.update(now, slot_errors(self._xi0, self.offsets, fresh))
 
     def _fresh_positions(self, now: float) -> dict[str, tuple[float, float]]:
-        return {r: (p[0], p[1]) for r, p in self.positions.items() if now - p[2] <= POSE_FRESH_S}
+        return {
+            r: (p[0], p[1]) for r, p in self.positions.items() if now - p[2] <= self.pose_fresh_s
+        }
 
     def _settle_template(self, now: float) -> None:
         assert self.plan.gather is not None

@@ -165,7 +165,7 @@ class EstimatorSection(_Section):
     max_turn_radps: Positive = 4.0
     jump_margin_m: NonNegative = 0.03
     jump_margin_rad: NonNegative = 0.3
-    gate_chi2: Positive = 16.27
+    gate_chi2: Positive = 16.27  # 99.9 % quantile of chi-square, 3 degrees of freedom
     reset_after_rejections: Annotated[int, Field(ge=1)] = 10
     max_noise_scale: Annotated[float, Field(ge=1)] = 10.0
     noise_adapt_rate: Annotated[float, Field(ge=0, lt=1)] = 0.01

@@ -16,6 +16,7 @@ from importlib.metadata import entry_points
 from typing import Any, Protocol, runtime_checkable
 
 from swarm.bus import Bus
+from swarm.config import TimeoutsSection
 
 
 class DriverError(RuntimeError):
@@ -83,7 +84,7 @@ class Watchdog:
     as its own task so that a stalled control loop still trips it.
     """
 
-    def __init__(self, inner: Driver, timeout_s: float = 0.3) -> None:
+    def __init__(self, inner: Driver, timeout_s: float = TimeoutsSection().watchdog_s) -> None:
         self.inner = inner
         self.name = inner.name
         self.timeout_s = timeout_s

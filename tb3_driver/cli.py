@@ -18,6 +18,7 @@ from typing import Annotated, Any
 
 import typer
 
+from swarm.config import TimeoutsSection
 from tb3_driver.base import Driver, DriverError, Telemetry, Watchdog, load_driver
 
 SETTLE_S = 0.3  # keep commanding zero this long at the end, so the last lines show the stop
@@ -33,7 +34,7 @@ class DrivePlan:
     rate_hz: float
     options: dict[str, Any] = field(default_factory=dict)
     bus: str | None = None
-    watchdog_s: float = 0.3
+    watchdog_s: float = TimeoutsSection().watchdog_s
     print_every_s: float = 0.5
 
 
@@ -196,7 +197,7 @@ def drive(
     ] = None,
     watchdog: Annotated[
         float, typer.Option(min=0.05, help="Stop after this long without a command, s.")
-    ] = 0.3,
+    ] = TimeoutsSection().watchdog_s,
 ) -> None:
     """Send one velocity for a while through a driver back end, then zero; print telemetry."""
     try:

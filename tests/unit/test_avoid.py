@@ -11,9 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from leader.avoid import Avoider, AvoidRule, ScaleRamp, XiAt, plan_around, scaled
+from swarm.config import default_config, parse_config
 from swarm.geometry import formation_points
 
-RULE = AvoidRule.for_robots(0.22, 0.21)  # as `swarm leader` makes it for the Burger
+RULE = AvoidRule.from_config(parse_config(default_config(4)))  # as `swarm leader` makes it
 
 OMEGA = 0.21  # f4: a ring of radius 0.5 m turning at 0.105 m/s
 RING = {"a": (0.5, 0.0), "b": (0.0, 0.5), "c": (-0.5, 0.0), "d": (0.0, -0.5)}

@@ -27,10 +27,12 @@ from agent.consensus import (
     rate_now,
 )
 from swarm import graph
+from swarm.config import ControlSection
 
-KAPPA = 1.5  # the swarm file's default
-DT = 1.0 / 50.0  # the default control rate
-WEIGHTS = (8.0, 0.5)  # the swarm file's default leader_weight and self_weight
+SHIPPED = ControlSection()  # the swarm file's defaults
+KAPPA = SHIPPED.kappa
+DT = 1.0 / SHIPPED.rate_hz
+WEIGHTS = (SHIPPED.leader_weight, SHIPPED.self_weight)
 REPORT_WEIGHTS = (1.0, 1.0)  # eq. 3.35 as the report wrote it (plus the self term)
 ZERO = np.zeros(4)
 
@@ -443,8 +445,9 @@ def test_step_propagates_by_the_previous_rate_before_the_new_rate() -> None:
     result = consensus_step(xi, previous, 0.5, [], leader, 1.0)
     assert result.xi == pytest.approx([0.5, 0.0, 0.0, 1.0])  # xi + previous * elapsed
     # Already on the leader, so no kappa correction; the own previous rate is averaged with
-    # the leader's (weight 1 each), as the self term of the discrete law does.
-    assert result.xi_rate == pytest.approx([0.5, 0.0, 0.0, 0.0])
+    # the leader's (weight 1 here) with the shipped self weight, as the discrete law does.
+    s = SHIPPED.self_weight
+    assert result.xi_rate == pytest.approx([s * 1.0 / (s + 1.0), 0.0, 0.0, 0.0])
 
 
 def test_inputs_are_not_modified() -> None:

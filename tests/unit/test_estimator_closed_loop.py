@@ -15,13 +15,15 @@ import numpy as np
 
 from agent.estimator import FilterConfig, PoseFilter
 from agent.tracking import TrackerState, TrackGains, limit, track
-from swarm.geometry import BURGER, unicycle_step, wrap_angle
+from swarm.config import default_config, parse_config
+from swarm.geometry import unicycle_step, wrap_angle
 
-TICK_HZ = 50.0
-POSE_HZ = 120.0
+SHIPPED = parse_config(default_config(1))  # what a running agent gets from a default file
+TICK_HZ = SHIPPED.control.rate_hz
+POSE_HZ = SHIPPED.world.pose_rate_hz
 RADIUS = 0.5
 OMEGA = 0.2  # rad/s: 0.1 m/s along the circle
-GAINS = TrackGains(k_position=2.0, k_heading=6.0, hold_enter_m=0.001, hold_exit_m=0.010)
+GAINS = TrackGains.from_config(SHIPPED)
 
 
 def reference(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -54,7 +56,7 @@ def run(
     start: tuple[float, float, float] = (RADIUS, 0.0, math.pi / 2),
 ) -> Trace:
     rng = np.random.default_rng(seed)
-    f = PoseFilter(FilterConfig(gap_limit_s=0.5))
+    f = PoseFilter(FilterConfig.from_config(SHIPPED))
     x, y, th = start
     cmd = (0.0, 0.0)
     state = TrackerState()
@@ -80,7 +82,16 @@ def run(
         p_d, v_d, a_d = target(t)
         if est.usable:
             v, w, state = track(est.pose(), p_d, v_d, a_d, GAINS, state)
-            cmd = limit(v, w, cmd, 1 / TICK_HZ, BURGER, 1.0, 8.0)
+            lim = SHIPPED.limits
+            cmd = limit(
+                v,
+                w,
+                cmd,
+                1 / TICK_HZ,
+                lim.diff_drive(),
+                lim.max_linear_accel_mps2,
+                lim.max_angular_accel_radps2,
+            )
         else:
             cmd = (0.0, 0.0)  # lost: stop
         f.command(*cmd, t)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -22,9 +23,11 @@ from agent.safety import (
     safe_command,
     wheel_halfplanes,
 )
+from swarm.config import default_config, parse_config
 from swarm.geometry import BURGER, saturate_wheels
 
-P = SafetyParams()
+# The filter a running agent gets from a default swarm file.
+P = SafetyParams.from_config(parse_config(default_config(2)))
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 TOL = 1e-7
 
@@ -269,9 +272,12 @@ def test_too_close_and_boxed_in_relaxes_but_keeps_the_wheel_limits() -> None:
 
 
 def test_too_close_to_one_robot_backs_away() -> None:
-    # A stopped robot 0.3 m ahead, facing away: the points are 0.30 m apart, inside
-    # D = 0.32 m (h < 0), so the filter must open the gap even though the nominal drives on.
-    o = Other("r", 0.3, 0.0, 0.0, cooperative=False)
+    # A stopped robot ahead, facing away, its point 3 cm inside D (h < 0) though the centres
+    # are farther apart than min_distance_m: the filter must open the gap even though the
+    # nominal drives on.
+    ahead = P.barrier_distance_m - 0.03
+    assert ahead > P.min_distance_m
+    o = Other("r", ahead, 0.0, 0.0, cooperative=False)
     r = safe_command((0.0, 0.0, 0.0), (0.2, 0.0), [o], P)
     assert not r.relaxed
     assert r.v < 0
@@ -287,7 +293,8 @@ def test_a_fast_non_cooperative_robot_is_avoided_by_this_one() -> None:
     a = safe_command((0.0, 0.0, 0.0), (0.0, 0.0), [coop], P)
     b = safe_command((0.0, 0.0, 0.0), (0.0, 0.0), [blind], P)
     assert a.v == 0.0 and not a.modified  # static pair, plain half: standing still is fine
-    assert b.v < -0.1 and b.modified
+    assert b.v < 0 and b.modified
+    assert barrier_slack((0.0, 0.0, 0.0), (b.v, b.w), blind, P) >= -1e-9
 
 
 def test_head_on_deadlock_escapes_to_the_right() -> None:
@@ -324,13 +331,13 @@ def test_the_filters_do_not_pull_scipy_into_the_agent() -> None:
 
 def test_params_are_checked() -> None:
     assert check_params(P) == []
-    assert any("sensing_range_m" in m for m in check_params(SafetyParams(sensing_range_m=0.3)))
-    assert any("gamma" in m for m in check_params(SafetyParams(gamma=0.1)))
-    assert any("deadlock_ratio" in m for m in check_params(SafetyParams(deadlock_ratio=1.5)))
+    assert any("sensing_range_m" in m for m in check_params(replace(P, sensing_range_m=0.25)))
+    assert any("gamma" in m for m in check_params(replace(P, gamma=0.1)))
+    assert any("deadlock_ratio" in m for m in check_params(replace(P, deadlock_ratio=1.5)))
 
 
 def test_motion_tracker_differences_over_its_window() -> None:
-    m = MotionTracker(look_ahead_m=0.05, window_s=0.1)
+    m = MotionTracker(look_ahead_m=P.look_ahead_m, window_s=0.1)
     assert m.velocity("a", 0.0) is None
     for k in range(30):
         t = k / 120.0

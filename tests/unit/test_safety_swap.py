@@ -13,9 +13,12 @@ import numpy as np
 import pytest
 
 from agent.safety import MotionTracker, Other, SafetyParams, safe_command
+from swarm.config import default_config, parse_config
 from swarm.geometry import BURGER, rot2, saturate_wheels, unicycle_step
 
-DT = 0.02  # 50 Hz, the agents' control rate
+SHIPPED = parse_config(default_config(8))
+P = SafetyParams.from_config(SHIPPED)  # the filter a running agent gets from a default file
+DT = 1.0 / SHIPPED.control.rate_hz
 ARRIVED_M = 0.03
 
 
@@ -122,7 +125,7 @@ def antipodal(
 @pytest.mark.parametrize(("jitter", "seed"), [(0.0, 0), (0.01, 1), (0.05, 2)])
 def test_eight_robots_cross_the_circle_safely(jitter: float, seed: int) -> None:
     starts, goals = antipodal(8, 1.0, jitter, seed)
-    out = swap(starts, goals, 60.0, SafetyParams())
+    out = swap(starts, goals, 60.0, P)
     assert out.min_separation_m >= 0.2
     assert all(a is not None for a in out.arrival_s), out.arrival_s
     # Standing still always satisfies the barriers of cooperative robots outside D.
@@ -131,7 +134,7 @@ def test_eight_robots_cross_the_circle_safely(jitter: float, seed: int) -> None:
 
 def test_eight_robots_with_noisy_poses() -> None:
     starts, goals = antipodal(8, 1.0, 0.01, seed=4)
-    out = swap(starts, goals, 60.0, SafetyParams(), pose_noise_m=0.002, seed=5)
+    out = swap(starts, goals, 60.0, P, pose_noise_m=0.002, seed=5)
     assert out.min_separation_m >= 0.2
     assert all(a is not None for a in out.arrival_s), out.arrival_s
 
@@ -144,7 +147,7 @@ def test_a_blind_robot_crossing_the_swap_is_avoided() -> None:
         starts,
         goals,
         60.0,
-        SafetyParams(),
+        P,
         pose_noise_m=0.002,
         blind=frozenset({0}),
         blind_speed_mps=0.1,
@@ -171,7 +174,7 @@ def test_without_the_filter_they_would_collide() -> None:
 def test_head_on_pair_does_not_deadlock_and_keeps_right() -> None:
     starts = np.array([[-0.8, 0.0, 0.0], [0.8, 0.0, math.pi]])
     goals = np.array([[0.8, 0.0], [-0.8, 0.0]])
-    out = swap(starts, goals, 30.0, SafetyParams())
+    out = swap(starts, goals, 30.0, P)
     assert out.min_separation_m >= 0.2
     assert all(a is not None for a in out.arrival_s), out.arrival_s
     assert out.escapes > 0
