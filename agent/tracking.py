@@ -17,13 +17,12 @@ Theory of operation.
   random starts. Near a static target a hold band stops it instead of letting pose noise
   spin the wheels: inside the exit band it corrects along its heading only, creeping until
   the error along its heading is under `hold_enter_m`, and then holds until the error
-  leaves the exit band. (It used to hold as soon as the distance was under 4 mm: a noisy
-  estimate dipped under that while the robot was still 4-6 mm out, and there it stayed;
-  creeping to 1 mm along the heading leaves 1-3 mm.) Turning to face an error of a few
-  millimetres would swing the heading through a large angle for nothing (f6 from its start
-  poses: a 7 mm error turned a robot 90 deg off the way it was about to go, and cost 4 cm at
-  the start of the spiral). When such a target starts to accelerate, the robot turns on the
-  spot to face the way it will go before it moves.
+  leaves the exit band. Holding on the distance alone would stop the robot wherever a noisy
+  estimate first dips under the threshold, several millimetres out; creeping along the
+  heading until that component is under 1 mm leaves 1-3 mm. Turning to face an error of a
+  few millimetres would swing the heading through a large angle for nothing, possibly away
+  from the way the formation is about to go. When such a target starts to accelerate, the
+  robot turns on the spot to face the way it will go before it moves.
 - `limit` applies the per-wheel saturation that keeps curvature, then acceleration limits.
 """
 

@@ -2,18 +2,16 @@
 
 Theory of operation.
 - An agent whose robot has had no pose for `timeouts.pose_s` stops it (agent/estimator.py):
-  a robot must not drive on dead reckoning for long. The reference does not know that, so
-  in a mocap blackout every robot stood still while xi_d(t) ran on, and the formation error
-  grew by the reference's speed times the rest of the blackout (f4 and f7, 1 s blackouts:
-  steady max 1.7-2.3 times the clean run's).
+  a robot must not drive on dead reckoning for long. A reference that does not know that
+  runs on through a mocap blackout while every robot stands still, and the formation error
+  grows by the reference's speed times the rest of the blackout (bench/results/faults.md).
 - So the leader also reads the pose frames (`poses/*`) and runs its trajectory at a pace p in [0, 1]
   (trajectory seconds per second). While some robot's newest pose is older than
   `after_s`, p falls to 0 over `ramp_s`; when every robot is seen again it rises back to 1
   over `resume_s`. With after_s + ramp_s <= timeouts.pose_s the reference is at rest by the
   time the robots stop, and the swarm waits where it is instead of falling behind. The
-  way back is gentler (1 s by default): the robots start from rest, and with the graph
-  passing the reference on hop by hop, a quarter-second ramp left the uninformed ones 2 cm
-  behind (f4 in blackouts).
+  way back is gentler (`leader.hold_resume_s`): the robots start from rest, and the graph
+  passes the reference on hop by hop, so a short ramp leaves the uninformed ones behind.
 - The published derivatives are those of the slowed trajectory: with tau the trajectory
   time, d xi/dt = p xi'(tau) and d2 xi/dt2 = p^2 xi''(tau) + (dp/dt) xi'(tau), so the agents'
   feed-forward follows the slow-down exactly.

@@ -184,9 +184,9 @@ class SafetySection(_Section):
     obstacle_memory_s: Positive = 5.0
     velocity_window_s: Positive = 0.1
     # If > 0, pose frames (every robot) reach an agent at most this often (Zenoh ingress
-    # downsampling; its own pose always at the full mocap rate). Off by default: measured on
-    # 2 shared cores at 120 Hz with 8 robots, 75 Hz removed the overload collisions but the
-    # crossing's knot then took longer to untie, once not within 70 s (docs/faults.md).
+    # downsampling; its own pose always at the full mocap rate). Off by default: on an
+    # overloaded host it removes collisions but a crossing's knot takes longer to untie
+    # (figures in docs/faults.md).
     others_pose_rate_hz: NonNegative = 0.0
 
     @model_validator(mode="after")

@@ -7,11 +7,12 @@ robot's state and its velocity command. Everything this project knows about that
 in `CONTROL_TABLE`, one row per field, each naming where the fact comes from:
 
 - [fw]   ROBOTIS-GIT/OpenCR, libraries/turtlebot3_ros2/src/turtlebot3/turtlebot3.cpp
-         (enum ControlTableItemAddr, the write callback, the heartbeat check)
+         (enum ControlTableItemAddr, the write callback, the heartbeat check), firmware
+         0.2.1, which reports firmware version 5
 - [node] ROBOTIS-GIT/turtlebot3, turtlebot3_node/include/turtlebot3_node/control_table.hpp
-- [ref]  ../shared/reference/turtlebot3-interfaces.md (firmware 0.2.1, firmware version 5);
-         older firmware kept `micros` at 14..17, where 0.2.1 has debug mode and host
-         connected, which is one reason the driver refuses firmware versions it does not know.
+
+Older firmware kept `micros` at 14..17, where 0.2.1 has debug mode and host connected,
+which is one reason the driver refuses firmware versions it does not know.
 
 All values are little-endian. The host reads telemetry as one 172-byte block from address
 10 (`TELEMETRY_ADDR`, `TELEMETRY_LEN`, as the stock node does) and decodes it with
@@ -41,7 +42,7 @@ PROTOCOL_VERSION = 2.0
 MODEL_NUMBER = 0x5000
 MODELS: Mapping[int, str] = {1: "Burger", 2: "Waffle", 3: "Waffle with manipulator"}
 SUPPORTED_MODELS = frozenset({1})  # limits and odometry here are the Burger's
-SUPPORTED_FIRMWARE = frozenset({5})  # firmware 0.2.1, the table below [ref]
+SUPPORTED_FIRMWARE = frozenset({5})  # firmware 0.2.1, the table below [fw]
 HEARTBEAT_TIMEOUT_S = 0.5  # [fw] HEARTBEAT_TIMEOUT_MS
 MOTOR_CONTROL_PERIOD_S = 0.020  # [fw] INTERVAL_MS_TO_CONTROL_MOTOR
 

@@ -9,8 +9,8 @@ instead of vanishing inside Zenoh's thread.
 A `latest` subscription keeps at most one undelivered sample per key: a newer one replaces
 it in place. Poses are the case: an agent that falls behind (pose frames at 120 Hz on a
 busy Pi) must act on the newest pose of each robot, not work through a backlog of old
-ones while its control loop starves; without it, a loaded agent ran 0.1-0.3 s behind the
-world and its collision avoidance acted on where the others had been. A drain handles what
+ones while its control loop starves, or it would run behind the world (0.1-0.3 s when
+loaded) and avoid where the others were rather than are. A drain handles what
 was queued when it began and yields, so a flood can never hold the loop.
 """
 

@@ -78,8 +78,8 @@ def test_eight_robots_cross_without_collision(tmp_path: Path) -> None:
     # Every robot heads for the antipode of a 1 m circle: all paths meet at the centre.
     scenario = Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "crossing8.toml"
     # At the world's full 120 Hz: each agent reads every robot from one pose frame per mocap
-    # frame, so eight agents on CI's two cores keep up (with a sample per robot and frame they
-    # fell behind and acted on stale poses; this test then ran its world at 60 Hz).
+    # frame, so eight agents on two cores keep up (a sample per robot and frame would leave
+    # them acting on stale poses).
     m = run_sim(
         tmp_path / "run",
         "--robots",

@@ -37,9 +37,8 @@ def test_natnet_poses_reach_the_accuracy_of_direct_poses(
     # Same starts and noise seed; the poses go world -> NatNet 3.0 over UDP -> swarm mocap
     # -> Zenoh. "Within 10 %", plus the scatter of one run's figure: a static formation's
     # steady max is where the robots' holds stopped under 2 mm pose noise, and two runs of
-    # the same path and seed differed by up to 1.4 mm (direct 3.6 / 5.0 mm, NatNet 3.0 /
-    # 3.4 mm; a CI run once failed a 0.5 mm allowance at 6.2 against 5.1 mm). The 10 % claim
-    # itself is made on the mean over seeds by bench/bench_natnet_accuracy.py.
+    # the same path and seed differ by up to about 1.5 mm, so 2 mm is allowed on top. The
+    # 10 % claim itself is made on the mean over seeds by bench/bench_natnet_accuracy.py.
     _, direct = direct_circle
     m = run_sim(
         tmp_path, "--robots", "4", "--formation", "circle", "--duration", "40", "--mocap", "natnet"

@@ -26,20 +26,11 @@ from mocap_bridge.natnet import (
 V3 = NatNetVersion(3, 0)
 
 
-def fixture_dir() -> Path:
-    """The in-repo copy if present, else shared/ beside the clone (as CI lays it out)."""
-    root = Path(__file__).resolve().parents[2]
-    local = root / "tests" / "fixtures" / "natnet"
-    if (local / "natnet3").is_dir():
-        return local
-    return root.parent / "shared" / "fixtures" / "natnet"
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "natnet"
 
 
 def load(name: str) -> bytes:
-    path = fixture_dir() / name
-    if not path.exists():
-        pytest.skip(f"fixture {name} not found in tests/fixtures or ../shared/fixtures")
-    return path.read_bytes()
+    return (FIXTURES / name).read_bytes()
 
 
 def frame(name: str, version: NatNetVersion) -> FrameOfData:
@@ -49,7 +40,7 @@ def frame(name: str, version: NatNetVersion) -> FrameOfData:
 
 
 def test_every_fixture_is_one_complete_datagram() -> None:
-    files = sorted(fixture_dir().glob("natnet*/*.bin"))
+    files = sorted(FIXTURES.glob("natnet*/*.bin"))
     assert len(files) == 18
     for f in files:
         data = f.read_bytes()

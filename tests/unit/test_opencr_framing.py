@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 from tb3_driver import dxl
 from tb3_driver.opencr import command_params, heartbeat_params
 
-# ../shared/reference/turtlebot3-interfaces.md, "Example packets"
+# Packets as the Dynamixel SDK frames them: a 0.10 m/s, 0.50 rad/s command, a heartbeat of 7,
+# a read of the 172-byte telemetry block from address 10.
 REF_COMMAND = bytes.fromhex(
     "FF FF FD 00 C8 1D 00 03 96 00 0A 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00"
     " 32 00 00 00 4D 37"
