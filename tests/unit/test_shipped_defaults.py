@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import tomllib
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -166,3 +168,27 @@ def test_a_swarm_files_values_reach_the_leader() -> None:
     assert rule.clearance_m > 0.3
     assert rule.max_speed_mps < 0.2
     assert rule.clearance_m - 0.3 == pytest.approx(AvoidRule().clearance_m - 0.22)
+
+
+def same_values(given: dict[str, Any], shown: dict[str, Any], shipped: dict[str, Any]) -> list[str]:
+    """The keys of `given` whose validated value differs from the shipped default."""
+    wrong = []
+    for key, value in given.items():
+        if isinstance(value, dict):
+            wrong += [f"{key}.{k}" for k in same_values(value, shown[key], shipped[key])]
+        elif isinstance(shipped[key], float):
+            if shown[key] != pytest.approx(shipped[key], rel=1e-3):
+                wrong.append(key)
+        elif shown[key] != shipped[key]:
+            wrong.append(key)
+    return wrong
+
+
+def test_the_documented_swarm_file_shows_the_shipped_defaults() -> None:
+    # docs/config.md's example sets every section's values to their defaults.
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "config.md").read_text()
+    example = tomllib.loads(doc.split("```toml\n", 1)[1].split("```", 1)[0])
+    documented = parse_config(example).model_dump()
+    sections = {k: v for k, v in example.items() if k not in {"name", "robots", "graph"}}
+    assert sections, "the example shows no section"
+    assert same_values(sections, documented, SHIPPED.model_dump()) == []
