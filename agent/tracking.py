@@ -17,13 +17,12 @@ Theory of operation.
   random starts. Near a static target a hold band stops it instead of letting pose noise
   spin the wheels: inside the exit band it corrects along its heading only, creeping until
   the error along its heading is under `hold_enter_m`, and then holds until the error
-  leaves the exit band. (It used to hold as soon as the distance was under 4 mm: a noisy
-  estimate dipped under that while the robot was still 4-6 mm out, and there it stayed;
-  creeping to 1 mm along the heading leaves 1-3 mm.) Turning to face an error of a few
-  millimetres would swing the heading through a large angle for nothing (f6 from its start
-  poses: a 7 mm error turned a robot 90 deg off the way it was about to go, and cost 4 cm at
-  the start of the spiral). When such a target starts to accelerate, the robot turns on the
-  spot to face the way it will go before it moves.
+  leaves the exit band. Holding on the distance alone would stop the robot wherever a noisy
+  estimate first dips under the threshold, several millimetres out; creeping along the
+  heading until that component is under 1 mm leaves 1-3 mm. Turning to face an error of a
+  few millimetres would swing the heading through a large angle for nothing, possibly away
+  from the way the formation is about to go. When such a target starts to accelerate, the
+  robot turns on the spot to face the way it will go before it moves.
 - `limit` applies the per-wheel saturation that keeps curvature, then acceleration limits.
 """
 
@@ -34,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm.config import ControlSection, SwarmConfig
 from swarm.geometry import DiffDriveLimits, FloatArray, saturate_wheels, wrap_angle
 
 FORWARD_FLIP_COS = -0.2  # flip drive direction only when u is > ~100 deg off the current one
@@ -42,6 +42,9 @@ STARTING_ACCEL_MPS2 = 0.002  # a static target accelerating this much is about t
 # The OpenCR takes speeds in 0.01 m/s steps: a slower creep would round to a standstill short
 # of the slot. At a 50 Hz loop this is 0.2 mm per tick, fine enough to stop within 1 mm.
 HOLD_CREEP_MPS = 0.01
+
+# The swarm file's models hold the gains' defaults; these classes only read them.
+_SHIPPED = ControlSection()
 
 
 @dataclass(frozen=True)
@@ -52,19 +55,31 @@ class TrackerState:
 
 @dataclass(frozen=True)
 class TrackGains:
-    k_position: float
-    k_heading: float
-    hold_enter_m: float
-    hold_exit_m: float
+    """`track`'s gains: the swarm file's `control.trajectory` (defaults and `from_config`)."""
+
+    k_position: float = _SHIPPED.trajectory.k_position
+    k_heading: float = _SHIPPED.trajectory.k_heading
+    hold_enter_m: float = _SHIPPED.trajectory.hold_enter_m
+    hold_exit_m: float = _SHIPPED.trajectory.hold_exit_m
+
+    @classmethod
+    def from_config(cls, config: SwarmConfig) -> TrackGains:
+        return cls(**config.control.trajectory.model_dump())
 
 
 @dataclass(frozen=True)
 class MoveToPoseGains:
-    k_rho: float
-    k_alpha: float
-    k_beta: float
-    position_tolerance_m: float
-    heading_tolerance_rad: float
+    """`move_to_pose`'s gains: the swarm file's `control.move_to_pose` (the report's)."""
+
+    k_rho: float = _SHIPPED.move_to_pose.k_rho
+    k_alpha: float = _SHIPPED.move_to_pose.k_alpha
+    k_beta: float = _SHIPPED.move_to_pose.k_beta
+    position_tolerance_m: float = _SHIPPED.move_to_pose.position_tolerance_m
+    heading_tolerance_rad: float = _SHIPPED.move_to_pose.heading_tolerance_rad
+
+    @classmethod
+    def from_config(cls, config: SwarmConfig) -> MoveToPoseGains:
+        return cls(**config.control.move_to_pose.model_dump())
 
 
 def move_to_pose(

@@ -165,7 +165,7 @@ class EstimatorSection(_Section):
     max_turn_radps: Positive = 4.0
     jump_margin_m: NonNegative = 0.03
     jump_margin_rad: NonNegative = 0.3
-    gate_chi2: Positive = 16.27
+    gate_chi2: Positive = 16.27  # 99.9 % quantile of chi-square, 3 degrees of freedom
     reset_after_rejections: Annotated[int, Field(ge=1)] = 10
     max_noise_scale: Annotated[float, Field(ge=1)] = 10.0
     noise_adapt_rate: Annotated[float, Field(ge=0, lt=1)] = 0.01
@@ -184,9 +184,9 @@ class SafetySection(_Section):
     obstacle_memory_s: Positive = 5.0
     velocity_window_s: Positive = 0.1
     # If > 0, pose frames (every robot) reach an agent at most this often (Zenoh ingress
-    # downsampling; its own pose always at the full mocap rate). Off by default: measured on
-    # 2 shared cores at 120 Hz with 8 robots, 75 Hz removed the overload collisions but the
-    # crossing's knot then took longer to untie, once not within 70 s (docs/faults.md).
+    # downsampling; its own pose always at the full mocap rate). Off by default: on an
+    # overloaded host it removes collisions but a crossing's knot takes longer to untie
+    # (figures in docs/faults.md).
     others_pose_rate_hz: NonNegative = 0.0
 
     @model_validator(mode="after")
