@@ -100,7 +100,7 @@ class ControlSection(_Section):
     rate_hz: Annotated[float, Field(ge=10, le=200)] = 50.0
     tracker: Literal["trajectory", "move_to_pose"] = "trajectory"
     kappa: Positive = 1.5
-    # Weights in the consensus average (agent/consensus.py): the leader's term for an
+    # Weights in the consensus average of the formation state: the leader's term for an
     # informed agent (the report's eq. 3.35 has 1), and the agent's own previous rate.
     leader_weight: Positive = 8.0
     self_weight: Positive = 0.5
@@ -150,7 +150,7 @@ NonNegative = Annotated[float, Field(ge=0)]
 
 
 class EstimatorSection(_Section):
-    """The agent's pose filter (agent/estimator.py); its gap limit is `timeouts.pose_s`."""
+    """The pose filter of each robot; its gap limit is `timeouts.pose_s`."""
 
     tracking_age_s: Positive = 0.1
     history_s: NonNegative = 0.25
@@ -172,7 +172,7 @@ class EstimatorSection(_Section):
 
 
 class SafetySection(_Section):
-    """Collision avoidance with control barrier functions (agent/safety.py)."""
+    """Collision avoidance with control barrier functions between robots."""
 
     enabled: bool = True
     look_ahead_m: Positive = 0.03
@@ -198,13 +198,13 @@ class SafetySection(_Section):
 
 class LeaderSection(_Section):
     rate_hz: Annotated[float, Field(ge=20, le=200)] = 20.0
-    # The trajectory waits while a robot has no fresh pose (leader/pace.py).
+    # The trajectory waits while a robot has no fresh pose, so that no robot is left behind.
     hold_for_poses: bool = True
     hold_after_s: NonNegative = 0.1
     hold_ramp_s: Positive = 0.4
     hold_give_up_s: Positive = 5.0
     hold_resume_s: Positive = 1.0
-    # Re-plan the scale around robots whose agent died in place (leader/avoid.py); it needs
+    # Re-plan the scale around robots whose agent died in place; it needs
     # the poses that hold_for_poses reads, and is off when that is.
     avoid_dead_robots: bool = True
 
