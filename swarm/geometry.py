@@ -80,15 +80,12 @@ def unicycle_step(
     x: float, y: float, theta: float, v: float, w: float, dt: float
 ) -> tuple[float, float, float]:
     """Exact integration of the unicycle (eq. 3.2) over dt at constant (v, w)."""
-    if abs(w) < 1e-9:
-        return x + v * dt * math.cos(theta), y + v * dt * math.sin(theta), theta
-    th1 = theta + w * dt
-    r = v / w
-    return (
-        x + r * (math.sin(th1) - math.sin(theta)),
-        y - r * (math.cos(th1) - math.cos(theta)),
-        wrap_angle(th1),
-    )
+    # The chord form: travel v dt sinc(w dt / 2) along the mid-step heading. Written as
+    # r (sin th1 - sin th) it cancels catastrophically for tiny w, where r is huge.
+    half = 0.5 * w * dt
+    chord = v * dt * (math.sin(half) / half if abs(half) > 1e-12 else 1.0 - half * half / 6.0)
+    mid = theta + half
+    return x + chord * math.cos(mid), y + chord * math.sin(mid), wrap_angle(theta + w * dt)
 
 
 def saturate_wheels(v: float, w: float, limits: DiffDriveLimits) -> tuple[float, float]:
