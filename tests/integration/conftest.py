@@ -42,7 +42,11 @@ def router_port() -> Iterator[int]:
         stderr=subprocess.DEVNULL,
     )
     try:
-        wait_until(lambda: port_open(port), 20, "the router to listen")
+        # A router that fails exits, and that ends the wait at once; the deadline only
+        # guards against a hang, so it allows for a heavily loaded machine, where importing
+        # zenoh and the kernel can take tens of seconds.
+        wait_until(lambda: port_open(port) or proc.poll() is not None, 120, "the router to listen")
+        assert proc.poll() is None, f"the router exited with {proc.returncode} before listening"
         yield port
     finally:
         proc.terminate()

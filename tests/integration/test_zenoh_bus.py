@@ -7,6 +7,7 @@ import threading
 import time
 
 import pytest
+import zenoh
 
 from swarm.bus import BusProfile, open_bus
 
@@ -104,10 +105,16 @@ def test_a_latest_subscriber_that_fell_behind_skips_to_the_newest_sample(
         newest: list[bytes] = []
         b.subscribe("p/*", lambda k, p: newest.append(p), latest=True)
         await _wait(lambda: (a.put("p/warm", b"w") or True) and b"w" in newest)
+        # The bus publishes with Zenoh's default congestion control, which drops a sample
+        # when a transmission queue stays full for a moment: on a loaded machine that can be
+        # the burst's last one, which then never arrives. Dropping stale poses is right for
+        # the product; this test is about the inbox, so its burst blocks instead of dropping
+        # and every sample, the newest included, reaches the subscriber.
+        burst = a.session.declare_publisher("p/1", congestion_control=zenoh.CongestionControl.BLOCK)
         # The loop stays blocked (no await) until Zenoh's thread has handed over the whole
         # burst: a latest subscriber must then get one delivery, the newest, not a backlog.
         for i in range(200):
-            a.put("p/1", b"%d" % i)
+            burst.put(b"%d" % i)
         deadline = time.monotonic() + 10
         while b"199" not in b._inbox.pending_latest():
             assert time.monotonic() < deadline, "the burst never reached the inbox"
@@ -115,6 +122,7 @@ def test_a_latest_subscriber_that_fell_behind_skips_to_the_newest_sample(
         await _wait(lambda: newest[-1] == b"199")
         assert [p for p in newest if p != b"w"] == [b"199"]
         assert b.replaced >= 199  # (warm-up samples may have been replaced too)
+        burst.undeclare()
         await a.close()
         await b.close()
 

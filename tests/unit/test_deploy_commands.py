@@ -109,9 +109,8 @@ def test_world_validates_with_natnet_poses(mapped: dict[str, str]) -> None:
     raw = compose_services()["world"]
     args = remap([interpolate(a, {"MOCAP": "natnet"}) for a in raw], mapped)
     app = swarm_app()
+    assert "natnet" in args, "MOCAP=natnet did not reach the world's command"
     result = CliRunner().invoke(app, [*args, "--check"])
-    if "not available" in result.output:
-        pytest.skip("`swarm world --mocap natnet` has not landed yet")
     assert result.exit_code == 0, result.output
 
 
