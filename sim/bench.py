@@ -34,6 +34,9 @@ FORMATIONS = (
     "f7-flower",
 )
 
+# A longer wait between the world's 100 Hz ground-truth samples means it lost real time.
+WORLD_STALL_S = 0.1
+
 # What the report measured on its four TurtleBot3s (chapter 4.3), quoted for comparison.
 REPORT_FIGURES = {
     "f1-circle": "all within the 0.1 m tolerance after 16 s",
@@ -152,6 +155,7 @@ def run_bench(
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     notes: dict[str, list[str]] = {}
+    stalls: list[str] = []
     for formation in formations:
         runs: dict[str, Path] = {}
         for variant in VARIANTS:
@@ -185,9 +189,22 @@ def run_bench(
             )
             runs[variant.name] = run
             lines.append(_row(formation, variant.name, metrics))
+            gap = metrics["summary"].get("world_max_gap_s")
+            if gap is not None and gap > WORLD_STALL_S:
+                stalls.append(f"- {formation} {variant.name}: no ground truth for {gap:.2f} s")
             if variant.name == "ours":  # the retiming notes of the continuous reference
                 notes[formation] = list(metrics.get("notes", []))
         comparison_figure(formation, runs, figures)
+    if stalls:
+        lines += ["", "## Runs where the simulated world fell behind real time", ""]
+        lines += [
+            "The machine was too busy: the world stalled (longest wait between ground-truth",
+            "samples below), the agents may have stopped for want of poses while the reference",
+            "ran on, and the row measures the machine rather than the controller. Run again",
+            "on an idle machine.",
+            "",
+            *stalls,
+        ]
     lines += ["", "## The report's own figures (chapter 4.3, four real TurtleBot3s)", ""]
     lines += [f"- {f}: {REPORT_FIGURES.get(f, '-')}" for f in formations]
     lines += ["", "## What the leader did to keep every robot within its limits", ""]

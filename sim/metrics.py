@@ -135,6 +135,17 @@ def min_separation(poses: FloatArray) -> tuple[float, int]:
     return (smallest if n > 1 else math.nan), collisions
 
 
+def world_max_gap(t: FloatArray) -> float | None:
+    """The longest wait between two ground-truth samples (the world publishes at 100 Hz).
+
+    The simulated world is one process keeping real time; on a starved machine it can stall
+    (or its samples be dropped on the way) for longer than the agents' pose timeout, and the
+    agents then coast or stop for want of poses while the reference runs on. The figure lets
+    a reader tell such a run from a controller that tracks badly.
+    """
+    return float(np.diff(t).max()) if len(t) > 1 else None
+
+
 def _r(x: float | None, digits: int = 4) -> float | None:
     return None if x is None or not math.isfinite(x) else round(float(x), digits)
 
@@ -172,6 +183,7 @@ def summarize(
         "min_separation_m": _r(sep),
         "collisions": collisions,
         "max_speed_mps": _r(float(np.abs(trace.applied[:, :, 0]).max())) if all_e.size else None,
+        "world_max_gap_s": _r(world_max_gap(trace.t), 3),
     }
     out: dict[str, Any] = {
         "schema": 1,

@@ -9,18 +9,37 @@ import sys
 from pathlib import Path
 from typing import Any
 
+# The simulated world is one process that must keep real time for a run to measure the
+# controller: when it stalls longer than this (half the agents' 0.5 s pose timeout), the
+# agents coast on stale poses or stop while the reference runs on, and the run's figures
+# measure how busy the machine was. Such a run is repeated, up to ATTEMPTS in all, and if
+# the world never kept time the test fails saying so, rather than on an accuracy figure.
+# A repeat writes over the same run folder.
+WORLD_STALL_LIMIT_S = 0.25
+ATTEMPTS = 3
+
 
 def run_sim(out: Path, *args: str, timeout: float = 240) -> dict[str, Any]:
-    res = subprocess.run(
-        [sys.executable, "-m", "swarm", "sim", "--out", str(out), "--no-live", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        check=False,
+    gaps = []
+    for _ in range(ATTEMPTS):
+        res = subprocess.run(
+            [sys.executable, "-m", "swarm", "sim", "--out", str(out), "--no-live", *args],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+        assert res.returncode == 0, res.stderr[-3000:]
+        metrics: dict[str, Any] = json.loads((out / "metrics.json").read_text())
+        gap = metrics["summary"]["world_max_gap_s"]
+        if gap is None or gap <= WORLD_STALL_LIMIT_S:
+            return metrics
+        gaps.append(gap)
+    raise AssertionError(
+        f"the simulated world never kept real time in {ATTEMPTS} runs (longest waits between "
+        f"ground-truth samples: {', '.join(f'{g:.2f} s' for g in gaps)}): the machine is too "
+        "busy to measure the controller"
     )
-    assert res.returncode == 0, res.stderr[-3000:]
-    metrics: dict[str, Any] = json.loads((out / "metrics.json").read_text())
-    return metrics
 
 
 def assert_contract(m: dict[str, Any], out: Path, robots: int) -> None:

@@ -286,6 +286,19 @@ def test_collisions_show_in_the_summary() -> None:
     assert m["summary"]["collisions"] == 1
 
 
+def test_a_stalled_world_shows_as_the_longest_gap_in_ground_truth() -> None:
+    still = {"tb3_1": (0.05, 0.0, 0.0), "tb3_2": (-0.05, 0.0, 0.0)}
+    offsets = {"tb3_1": (0.05, 0.0), "tb3_2": (-0.05, 0.0)}
+    stamps = [0.0, 0.01, 0.02, 0.75, 0.76]  # the world missed 0.02 -> 0.75
+    truth = [(T0 + t, still, {"tb3_1": (0, 0), "tb3_2": (0, 0)}) for t in stamps]
+    trace = build_trace(["tb3_1", "tb3_2"], T0, truth, STATIC, offsets, {})
+    assert summarize(trace, "still", 1.0, 50, 0.5, LOOP)["summary"][
+        "world_max_gap_s"
+    ] == pytest.approx(0.73)
+    one = build_trace(["tb3_1", "tb3_2"], T0, truth[:1], STATIC, offsets, {})
+    assert summarize(one, "still", 1.0, 50, 0.5, LOOP)["summary"]["world_max_gap_s"] is None
+
+
 def test_aggregate_loops_sums_counts_and_takes_worst_percentiles() -> None:
     statuses = {
         "tb3_1": {
