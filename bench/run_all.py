@@ -29,8 +29,8 @@ class Bench:
     name: str
     argv: tuple[str, ...]
     quick_args: tuple[str, ...]
-    full_args: tuple[str, ...] = ()
     results: str  # what it writes, relative to bench/results
+    full_args: tuple[str, ...] = ()
 
 
 def _script(name: str) -> tuple[str, ...]:
