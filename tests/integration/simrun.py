@@ -42,6 +42,16 @@ def run_sim(out: Path, *args: str, timeout: float = 240) -> dict[str, Any]:
     )
 
 
+def timing(m: dict[str, Any]) -> str:
+    """How well the run kept time, to put in an accuracy assert's message."""
+    loop = m.get("loop", {})
+    return (
+        f"world_max_gap_s={m['summary'].get('world_max_gap_s')}, agent ticks "
+        f"{loop.get('ticks')}, deadline misses {loop.get('deadline_misses')}, "
+        f"period p99 {loop.get('period_p99_ms')} ms"
+    )
+
+
 def assert_contract(m: dict[str, Any], out: Path, robots: int) -> None:
     assert m["schema"] == 1 and m["robots"] == robots
     for key in ("formation", "duration_s", "control_rate_hz", "per_robot", "summary", "loop"):

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from simrun import assert_contract, config_without_safety, run_sim
+from simrun import assert_contract, config_without_safety, run_sim, timing
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -26,7 +26,7 @@ def test_static_circle_settles(direct_circle: tuple[Path, dict[str, Any]]) -> No
     out, m = direct_circle
     assert_contract(m, out, 4)
     assert all(p["settle_time_s"] is not None for p in m["per_robot"].values())
-    assert m["summary"]["steady_max_error_m"] <= 0.02
+    assert m["summary"]["steady_max_error_m"] <= 0.02, timing(m)
     assert m["loop"]["ticks"] > 4 * 40 * 50 * 0.9
     assert m["loop"]["deadline_misses"] <= 0.01 * m["loop"]["ticks"]
 
@@ -47,7 +47,7 @@ def test_natnet_poses_reach_the_accuracy_of_direct_poses(
     assert m["mocap"] == "natnet"
     assert all(p["settle_time_s"] is not None for p in m["per_robot"].values())
     ours, ref = m["summary"]["steady_max_error_m"], direct["summary"]["steady_max_error_m"]
-    assert ours <= 1.1 * ref + 0.002
+    assert ours <= 1.1 * ref + 0.002, f"{timing(m)}; direct run: {timing(direct)}"
 
 
 def test_serial_emulated_opencrs_meet_the_foundation_accuracy(tmp_path: Path) -> None:
@@ -70,12 +70,12 @@ def test_serial_emulated_opencrs_meet_the_foundation_accuracy(tmp_path: Path) ->
     )
     assert m["driver"] == "serial-emulated"
     assert all(p["settle_time_s"] is not None for p in m["per_robot"].values())
-    assert m["summary"]["steady_max_error_m"] <= 0.02
+    assert m["summary"]["steady_max_error_m"] <= 0.02, timing(m)
 
 
 def test_rotating_circle_tracks_within_3cm(tmp_path: Path) -> None:
     m = run_sim(tmp_path, "--formation", "rotating-circle", "--duration", "60")
-    assert m["summary"]["steady_max_error_m"] <= 0.03
+    assert m["summary"]["steady_max_error_m"] <= 0.03, timing(m)
 
 
 def test_ctrl_c_stops_everything_and_leaves_no_process(tmp_path: Path) -> None:

@@ -5,11 +5,12 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
+from typing import Any
 
 import pytest
 import zenoh
 
-from swarm.bus import BusProfile, open_bus
+from swarm.bus import BusProfile, ZenohBus, open_bus
 
 pytestmark = pytest.mark.integration
 
@@ -20,6 +21,17 @@ async def _wait(cond, timeout: float = 10.0) -> None:  # type: ignore[no-untyped
     while not cond():
         assert loop.time() < deadline, "condition not met in time"
         await asyncio.sleep(0.01)
+
+
+def _lossless(bus: ZenohBus, key: str) -> Any:
+    """A publisher that blocks instead of dropping when a transmission queue is full.
+
+    The bus publishes with Zenoh's default congestion control, which drops a sample when a
+    queue stays full for a moment; on a loaded machine that loses samples of a burst (seen:
+    2 of 200 delivered). Dropping stale poses is right for the product; a test that counts
+    every sample of a burst, or waits for its last one, publishes through this instead.
+    """
+    return bus.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 def test_pubsub_and_liveliness_over_a_router(router_port: int) -> None:
@@ -37,8 +49,9 @@ def test_pubsub_and_liveliness_over_a_router(router_port: int) -> None:
         warm: list[bytes] = []
         b.subscribe("warm", lambda k, p: warm.append(p))
         await _wait(lambda: (a.put("warm", b"w") or True) and bool(warm))
+        pubs = [_lossless(a, f"t/{k}") for k in range(3)]
         for i in range(100):
-            a.put(f"t/{i % 3}", bytes([i]))
+            pubs[i % 3].put(bytes([i]))
         await _wait(lambda: len(got) == 100)
         assert {g[2] for g in got} == {threading.get_ident()}, "handlers must run on the loop"
         assert [g[1][0] for g in got] == list(range(100))
@@ -61,10 +74,11 @@ def test_a_downsampled_key_is_thinned_before_it_reaches_python(router_port: int)
         b.subscribe("d/mine", lambda k, p: mine.append(p))
         b.subscribe("d/other", lambda k, p: other.append(p))
         await _wait(lambda: (a.put("d/mine", b"warm") or True) and bool(mine))
+        mine_pub, other_pub = _lossless(a, "d/mine"), _lossless(a, "d/other")
         start = time.monotonic()
         for i in range(100):  # 100 Hz for about a second
-            a.put("d/mine", bytes([i]))
-            a.put("d/other", bytes([i]))
+            mine_pub.put(bytes([i]))
+            other_pub.put(bytes([i]))
             await asyncio.sleep(0.01)
         await _wait(lambda: len([p for p in mine if p != b"warm"]) == 100)
         spent = time.monotonic() - start
@@ -105,12 +119,7 @@ def test_a_latest_subscriber_that_fell_behind_skips_to_the_newest_sample(
         newest: list[bytes] = []
         b.subscribe("p/*", lambda k, p: newest.append(p), latest=True)
         await _wait(lambda: (a.put("p/warm", b"w") or True) and b"w" in newest)
-        # The bus publishes with Zenoh's default congestion control, which drops a sample
-        # when a transmission queue stays full for a moment: on a loaded machine that can be
-        # the burst's last one, which then never arrives. Dropping stale poses is right for
-        # the product; this test is about the inbox, so its burst blocks instead of dropping
-        # and every sample, the newest included, reaches the subscriber.
-        burst = a.session.declare_publisher("p/1", congestion_control=zenoh.CongestionControl.BLOCK)
+        burst = _lossless(a, "p/1")  # the newest sample must arrive, whatever the load
         # The loop stays blocked (no await) until Zenoh's thread has handed over the whole
         # burst: a latest subscriber must then get one delivery, the newest, not a backlog.
         for i in range(200):
