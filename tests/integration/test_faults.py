@@ -9,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from simrun import run_sim
+from simrun import ATTEMPTS, run_sim
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+# run_sim repeats a run whose world lost real time (up to ATTEMPTS x its 240 s limit).
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(ATTEMPTS * 240 + 60)]
 
 
 def read_trace(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:

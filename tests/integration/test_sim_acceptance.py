@@ -11,9 +11,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from simrun import assert_contract, config_without_safety, run_sim, timing
+from simrun import ATTEMPTS, assert_contract, config_without_safety, run_sim, timing
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+# run_sim repeats a run whose world lost real time (up to ATTEMPTS x its 240 s limit).
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(ATTEMPTS * 240 + 60)]
 
 
 @pytest.fixture(scope="module")
