@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import socket
+import struct
 from pathlib import Path
 
 import dpkt
@@ -18,9 +19,7 @@ runner = CliRunner()
 
 
 def fixture_dir() -> Path:
-    root = Path(__file__).resolve().parents[2]
-    local = root / "tests" / "fixtures" / "natnet"
-    return local if (local / "natnet3").is_dir() else root.parent / "shared" / "fixtures" / "natnet"
+    return Path(__file__).resolve().parents[1] / "fixtures" / "natnet"
 
 
 def lines(output: str) -> list[dict[str, object]]:
@@ -152,6 +151,45 @@ def test_decode_pcap(tmp_path: Path, ng: bool) -> None:
     )
     *_, big = lines(result.output)
     assert big["frame_number"] == 5 and len(big["rigid_bodies"]) == 120  # type: ignore[arg-type]
+
+
+def motive_21_unrecognized_request() -> bytes:
+    """A NAT_UNRECOGNIZED_REQUEST as a Motive 2.1 server sends it: 264 bytes after the header.
+
+    The session's own bytes are not among the fixtures; this payload has their length and the
+    shape of a sender block (name, app version, NatNet version).
+    """
+    payload = b"Motive".ljust(256, b"\0") + bytes([2, 1, 0, 0, 3, 0, 0, 0])
+    return struct.pack("<HH", 100, len(payload)) + payload
+
+
+def test_decode_a_motive_session_that_holds_an_unrecognized_request(tmp_path: Path) -> None:
+    d = fixture_dir() / "natnet3"
+    session = [
+        (1510, (d / "serverinfo_packet_v3.bin").read_bytes()),
+        (1510, (d / "modeldef_packet_v3.bin").read_bytes()),
+        (1510, motive_21_unrecognized_request()),
+        (1511, (d / "mocapframe_packet_v3.bin").read_bytes()),
+        (1511, (d / "mocapframe_packet_occluded_v3.bin").read_bytes()),
+    ]
+    path = tmp_path / "motive-2.1-session.pcap"
+    with path.open("wb") as f:
+        w = dpkt.pcap.Writer(f)
+        for i, (port, payload) in enumerate(session):
+            eth = dpkt.ethernet.Ethernet(
+                data=udp_ip(payload, port, 50000 + port), type=dpkt.ethernet.ETH_TYPE_IP
+            )
+            w.writepkt(bytes(eth), ts=1.0 + i)
+    result = runner.invoke(mocap_app, ["decode", "--pcap", str(path)])
+    assert result.exit_code == 0, result.output
+    decoded = lines(result.output)
+    assert [obj.get("error") for obj in decoded] == [None] * len(session)
+    info, models, unrecognized, frame, occluded = decoded
+    assert info["message"] == "SERVERINFO" and models["message"] == "MODELDEF"
+    assert unrecognized["message"] == "UNRECOGNIZED_REQUEST"
+    assert unrecognized["payload"] == session[2][1][4:].hex()
+    assert (frame["frame_number"], occluded["frame_number"]) == (162734, 269007)
+    assert frame["rules"] == "3.0"
 
 
 def test_not_a_capture(tmp_path: Path) -> None:

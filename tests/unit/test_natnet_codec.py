@@ -9,20 +9,25 @@ import pytest
 from mocap_bridge.natnet import (
     MAX_PAYLOAD,
     ConnectMessage,
+    EchoRequest,
+    EchoResponse,
     FrameOfData,
     KeepAlive,
     MarkerSetDescription,
+    Message,
     ModelDefinitions,
     NatNetDecodeError,
     NatNetEncodeError,
     NatNetVersion,
     Request,
+    RequestModelDefinitions,
     Response,
     RigidBody,
     RigidBodyDescription,
     Rules,
     ServerInfo,
     UnknownDataset,
+    UnrecognizedRequest,
     decode_packet,
     encode_packet,
 )
@@ -168,3 +173,31 @@ def test_server_latency_needs_stamps_and_a_clock() -> None:
     assert f.server_latency_s(1000) == 0.25
     assert f.server_latency_s(0) is None
     assert FrameOfData(1).server_latency_s(1000) is None
+
+
+def test_an_unrecognized_request_carries_its_payload_as_opaque_bytes() -> None:
+    # Motive 2.1 answers with 264 payload bytes of no published layout.
+    payload = bytes(range(256)) + b"\x02\x01\x00\x00\x03\x00\x00\x00"
+    packet = struct.pack("<HH", 100, len(payload)) + payload
+    message = decode_packet(packet, V30)
+    assert message == UnrecognizedRequest(payload)
+    assert encode_packet(message, V30) == packet
+    assert decode_packet(b"\x64\x00\x00\x00", V30) == UnrecognizedRequest(b"")
+
+
+@pytest.mark.parametrize(
+    "message",
+    [
+        KeepAlive(),
+        RequestModelDefinitions(),
+        EchoRequest(278554190),
+        EchoResponse(278554190, 1416498545924),
+    ],
+    ids=lambda m: type(m).__name__,
+)
+def test_known_layouts_still_reject_bytes_after_their_fields(message: Message) -> None:
+    packet = encode_packet(message, V30)
+    for extra in (b"\x01\x02", bytes(264)):
+        body = packet[4:] + extra
+        with pytest.raises(NatNetDecodeError, match="unexpected bytes"):
+            decode_packet(struct.pack("<HH", message.MESSAGE_ID, len(body)) + body, V30)

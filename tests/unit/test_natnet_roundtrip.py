@@ -226,13 +226,13 @@ def control_messages() -> st.SearchStrategy[Message]:
         st.builds(MessageString, name),
         st.builds(EchoRequest, u64),
         st.builds(EchoResponse, u64, u64),
+        st.builds(UnrecognizedRequest, st.binary(max_size=300)),
         st.sampled_from(
             [
                 RequestModelDefinitions(),
                 RequestFrameOfData(),
                 KeepAlive(),
                 DisconnectMessage(),
-                UnrecognizedRequest(),
             ]
         ),
     )
