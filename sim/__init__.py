@@ -4,6 +4,12 @@ Owns the robot plants (unicycles with the Burger's wheel limits), the pose publi
 poses, or real NatNet over UDP through the mocap bridge), ground truth, the run folder
 (metrics.json, trace.csv, figures) and the process orchestration of a whole simulated swarm.
 
+Modules, pure first: `plant`, `faults`, `metrics`, `report` (fault figures, summary text),
+`options` (what a run is asked to do); `world` (the world process), `natnet_mocap`;
+`rundir` (writes the run folder, `write_figures` included); `recorder` (what is collected
+from the bus), `processes` (children), `waiting`, `errors`; `orchestrator` (`run_sim`, the
+steps of `swarm sim`), `record` (`swarm record`), `bench`, `cli`.
+
 May import: `swarm`, and `mocap_bridge` for its NatNet encoder. Never the agent or the leader:
 the world talks to them over the bus, as real robots would, and `swarm sim` runs them as
 processes.

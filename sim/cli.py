@@ -121,14 +121,9 @@ def sim(
 ) -> None:
     """Run a simulated swarm over Zenoh on 127.0.0.1 and write the run folder."""
     from sim.faults import PoseFaultSpec
-    from sim.orchestrator import (
-        SimError,
-        SimOptions,
-        format_summary,
-        parse_kill,
-        parse_partition,
-        run_sim,
-    )
+    from sim.options import SimOptions, parse_kill, parse_partition
+    from sim.orchestrator import SimError, run_sim
+    from sim.report import format_summary
 
     try:
         period, length = PoseFaultSpec.parse_blackout(blackout) if blackout else (0.0, 0.0)
@@ -178,8 +173,9 @@ def record(
     check: Annotated[bool, typer.Option(help="Validate the options and exit.")] = False,
 ) -> None:
     """Record a running simulated swarm (world + agents + leader) into a run folder."""
-    from sim.orchestrator import SimError, format_summary
+    from sim.errors import SimError
     from sim.record import record as run_record
+    from sim.report import format_summary
 
     try:
         cfg = load_config(config)

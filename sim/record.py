@@ -12,9 +12,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from sim.errors import SimError
 from sim.metrics import aggregate_loops, build_trace, summarize
-from sim.orchestrator import Recorder, SimError, _wait_for
-from sim.rundir import write_figures, write_metrics, write_trace
+from sim.recorder import Recorder
+from sim.rundir import write_run_folder
+from sim.waiting import wait_for
 from swarm.bus import BusProfile, open_bus
 from swarm.config import SwarmConfig
 from swarm.protocol import Keys
@@ -36,14 +38,9 @@ async def record(
     rec = Recorder(keys, robots)
     bus = await open_bus(profile)
     try:
-        bus.watch_liveliness(keys.alive("*"), rec.on_alive)
-        bus.subscribe(keys.truth, rec.on_truth)
-        bus.subscribe(keys.leader_state, rec.on_leader)
-        bus.subscribe(keys.leader_formation, rec.on_formation)
-        bus.subscribe(keys.cmd("*"), rec.on_cmd)
-        bus.subscribe(keys.status("*"), rec.on_status)
+        rec.attach(bus)
         members = {"world", *robots}
-        await _wait_for(
+        await wait_for(
             lambda: members <= rec.alive or stop.is_set(),
             STARTUP_TIMEOUT_S,
             f"all of {sorted(members)} to be alive",
@@ -69,7 +66,5 @@ async def record(
         loop=aggregate_loops({r: rec.status.get(r, {}) for r in robots}),
         extra={"interrupted": stop.is_set(), "recorded_by": "swarm record"},
     )
-    write_metrics(out / "metrics.json", metrics)
-    write_trace(out / "trace.csv", trace)
-    write_figures(out, trace, formation)
+    write_run_folder(out, metrics, trace, formation)
     return metrics

@@ -94,3 +94,13 @@ def write_figures(out: Path, trace: Trace, title: str) -> list[Path]:
     fig.savefig(errors, dpi=120)
     plt.close(fig)
     return [paths, errors]
+
+
+def write_run_folder(
+    out: Path, metrics: dict[str, Any], trace: Trace, title: str, figures: bool = True
+) -> None:
+    """metrics.json, trace.csv and (unless `figures` is off) the figures into `out`."""
+    write_metrics(out / "metrics.json", metrics)
+    write_trace(out / "trace.csv", trace)
+    if figures:
+        write_figures(out, trace, title)
