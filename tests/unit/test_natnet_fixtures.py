@@ -27,19 +27,11 @@ V3 = NatNetVersion(3, 0)
 
 
 def fixture_dir() -> Path:
-    """The in-repo copy if present, else shared/ beside the clone (as CI lays it out)."""
-    root = Path(__file__).resolve().parents[2]
-    local = root / "tests" / "fixtures" / "natnet"
-    if (local / "natnet3").is_dir():
-        return local
-    return root.parent / "shared" / "fixtures" / "natnet"
+    return Path(__file__).resolve().parents[1] / "fixtures" / "natnet"
 
 
 def load(name: str) -> bytes:
-    path = fixture_dir() / name
-    if not path.exists():
-        pytest.skip(f"fixture {name} not found in tests/fixtures or ../shared/fixtures")
-    return path.read_bytes()
+    return (fixture_dir() / name).read_bytes()
 
 
 def frame(name: str, version: NatNetVersion) -> FrameOfData:

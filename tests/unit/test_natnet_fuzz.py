@@ -48,9 +48,7 @@ CASES = 100_000
 
 
 def fixture_dir() -> Path:
-    root = Path(__file__).resolve().parents[2]
-    local = root / "tests" / "fixtures" / "natnet"
-    return local if (local / "natnet3").is_dir() else root.parent / "shared" / "fixtures" / "natnet"
+    return Path(__file__).resolve().parents[1] / "fixtures" / "natnet"
 
 
 def rich_frame(v: NatNetVersion, rng: random.Random) -> FrameOfData:
