@@ -5,7 +5,8 @@ Theory of operation.
   depends on the starts, on the crowd and on the collision-avoidance filter that has to
   sort them out. A fixed hold before the motion either wastes time or, when the robots
   are slow to sort themselves out, starts a rotating ring with one robot still trapped
-  inside it (seen in f4 from seed 3: it never got out and stayed 0.7 m behind its slot).
+  inside it, where the moving ring keeps it from ever reaching its slot (docs/formations.md
+  has the run that showed it).
 - So the leader holds xi_d(0) until every robot has been within `tolerance_m` of its slot
   for `hold_s` without a break, then starts the trajectory clock. It judges from the
   public poses (the same pose frames every agent reads), not from what agents report about
@@ -14,8 +15,8 @@ Theory of operation.
   not keep the swarm waiting forever; the motion then starts anyway and status says so.
 - Slot assignment (`assign`). The file gives robot i the slot i, so from random starts two
   robots may have to cross the whole formation through each other, and a crossing pair in
-  the middle of a ring is exactly where the collision-avoidance filter can freeze them
-  (f4, seed 3: two robots side by side at the centre for the whole hold). Before it
+  the middle of a ring is exactly where the collision-avoidance filter can freeze them:
+  each one's barrier blocks the other's only way forward. Before it
   publishes the template the leader therefore gives the slots to the robots so that the
   sum of the distances to them is least (scipy's linear_sum_assignment). For that
   assignment no two straight paths to the slots cross: if two did, swapping their slots
