@@ -16,7 +16,7 @@ Theory of operation.
 - Slot assignment (`assign`). The file gives robot i the slot i, so from random starts two
   robots may have to cross the whole formation through each other, and a crossing pair in
   the middle of a ring is exactly where the collision-avoidance filter can freeze them:
-  each one's barrier blocks the other's only way forward. Before it
+  two robots that meet head on can hold each other still. Before it
   publishes the template the leader therefore gives the slots to the robots so that the
   sum of the distances to them is least (scipy's linear_sum_assignment). For that
   assignment no two straight paths to the slots cross: if two did, swapping their slots
