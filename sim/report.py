@@ -5,13 +5,15 @@ gathering, the text summary and the live progress line. Pure: no I/O.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sim.faults import PoseFaults, PoseFaultSpec
 from sim.metrics import Trace, path_deviation, settle_time
-from sim.recorder import Recorder
+
+if TYPE_CHECKING:  # the report stays pure: the recorder lives on the bus
+    from sim.recorder import Recorder
 
 
 def gather_report(

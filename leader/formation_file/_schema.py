@@ -186,7 +186,7 @@ class StepSpec(_Model):
 
 class LimitsSpec(_Model):
     retime: bool = True
-    margin: Annotated[float, Field(gt=0, le=1)] = 0.8
+    margin: Annotated[float, Field(gt=0, le=1)] = Limits.margin
     max_wheel_mps: Positive = Limits.max_wheel_mps
     half_track_m: Positive = Limits.half_track_m
     max_accel_mps2: Positive = Limits.max_accel_mps2
