@@ -40,7 +40,10 @@ def target(xi: FloatArray, xi_rate: FloatArray, xi_accel: FloatArray, offset: Fl
     return Target(position, velocity, acceleration)
 
 
-def frame_for(position: FloatArray, offset: FloatArray, theta: float = 0.0) -> FloatArray:
-    """The xi (scale 1) whose target for `offset` is exactly `position`: a bumpless start."""
-    c = np.asarray(position[:2], dtype=np.float64) - rot2(theta) @ np.asarray(offset)
-    return np.array([c[0], c[1], theta, 1.0])
+def frame_for(
+    position: FloatArray, offset: FloatArray, theta: float = 0.0, scale: float = 1.0
+) -> FloatArray:
+    """The xi with this heading and scale whose target for `offset` is exactly `position`:
+    a bumpless start."""
+    c = np.asarray(position[:2], dtype=np.float64) - scale * rot2(theta) @ np.asarray(offset)
+    return np.array([c[0], c[1], theta, scale])

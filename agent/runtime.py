@@ -106,6 +106,7 @@ class AgentRuntime:
         self.states: dict[str, Received] = {}
         self.alive: set[str] = set()
         self.offset: np.ndarray | None = None
+        self.start_frame: tuple[float, float, float, float] | None = None
         self.formation_version = -1
 
         self.xi: np.ndarray | None = None
@@ -242,6 +243,7 @@ class AgentRuntime:
         if offset is None:
             return
         self.offset = np.array(offset, dtype=np.float64)
+        self.start_frame = msg.start
         self.formation_version = msg.version
 
     def on_alive(self, key: str, alive: bool) -> None:
@@ -354,7 +356,8 @@ class AgentRuntime:
         estimate = self.pose_filter.estimate(now)
         self.estimate = estimate
         if self.xi is None and estimate.usable and self.offset is not None:
-            self.xi = frame_for(estimate.pose(), self.offset)
+            theta, scale = self.start_frame[2:] if self.start_frame is not None else (0.0, 1.0)
+            self.xi = frame_for(estimate.pose(), self.offset, theta, scale)
             self._xi_at = now
         heard = "alone"
         if self.xi is not None:

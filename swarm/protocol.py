@@ -122,6 +122,10 @@ class Formation(Message):
     formation: Annotated[str, Field(max_length=64)]
     version: Seq
     offsets: Annotated[dict[Name, Vec2], Field(max_length=1024)]
+    # The reference's frame xi_d(0): an agent's first estimate takes its heading and scale,
+    # so that agents starting apart agree on the frame (a guess of heading 0 and scale 1
+    # swings every target while consensus corrects it, far when the formation starts small).
+    start: Vec4 | None = None
 
 
 class Command(Message):

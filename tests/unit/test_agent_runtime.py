@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+import itertools
 import math
+import time
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
@@ -118,12 +120,20 @@ def formation_msg() -> bytes:
 
 
 async def publish_poses(
-    world: MemoryBus, robot: str, x: float, y: float, yaw: float, frames: bool = True
+    world: MemoryBus,
+    robot: str,
+    x: float,
+    y: float,
+    yaw: float,
+    frames: bool = True,
+    sent_at: list[float] | None = None,
 ) -> None:
     """As the mocap bridge does (`frames=False`: a source that publishes only pose/<robot>)."""
     frame = 0
     while True:
         frame += 1
+        if sent_at is not None:
+            sent_at.append(time.monotonic())
         if frames:
             for key, payload in pose_frame_messages(
                 KEYS, "mocap", frame, 1.0, {robot: (x, y, yaw)}
@@ -337,7 +347,10 @@ def test_with_pose_formation_and_leader_it_drives_toward_the_target() -> None:
             world.put(KEYS.leader_formation, formation_msg())
             # The robot sits at the origin facing +x; its target (offset (0.5, 0)) about the
             # leader's centre (1, 0) is at (1.5, 0): straight ahead.
-            poses = asyncio.create_task(publish_poses(world, "tb3_1", 0.0, 0.0, 0.0))
+            sent_at: list[float] = []
+            poses = asyncio.create_task(
+                publish_poses(world, "tb3_1", 0.0, 0.0, 0.0, sent_at=sent_at)
+            )
             world.put(KEYS.leader_state, leader_msg(1, (1.0, 0.0, 0.0, 1.0)))
             await wait_until(lambda: rt.mode == "informed" and len(driver.sends) > 0)
             await wait_until(lambda: driver.sends[-1][0] > 0.05)
@@ -350,15 +363,37 @@ def test_with_pose_formation_and_leader_it_drives_toward_the_target() -> None:
             assert rt.xi is not None and abs(rt.xi[0] - 1.0) < 0.05
             assert states and states[-1].informed and states[-1].mode == "informed"
             # The published pose is the filter's estimate. This robot is commanded forward
-            # but measured still (a stuck robot), so the estimate runs a little ahead of
-            # the measurements and no further.
-            assert states[-1].pose == pytest.approx((0.0, 0.0, 0.0), abs=0.05)
+            # but measured still (a stuck robot), so the estimate runs ahead of the
+            # measurements by at most what the commands predict over the longest gap between
+            # two poses (a loaded machine stretches the gaps), and no further.
+            gap = max(b - a for a, b in itertools.pairwise(sent_at))
+            ahead = 0.05 + rt.limits.max_linear_mps * gap
+            assert states[-1].pose == pytest.approx((0.0, 0.0, 0.0), abs=ahead)
             # Every command stays inside the Burger's wheel limits.
             for v, w in driver.sends:
                 left, right = rt.limits.wheel_speeds(v, w)
                 assert max(abs(left), abs(right)) <= rt.limits.max_wheel_speed_mps + 1e-12
             poses.cancel()
         assert driver.sends[-1] == (0.0, 0.0)
+
+    asyncio.run(main())
+
+
+def test_the_first_estimate_takes_the_formations_start_heading_and_scale() -> None:
+    async def main() -> None:
+        async with running() as (rt, _driver, world):
+            start = (3.0, -2.0, math.pi / 2, 0.5)
+            world.put(
+                KEYS.leader_formation,
+                encode(Formation(formation="circle", version=1, offsets=OFFSETS, start=start)),
+            )
+            poses = asyncio.create_task(publish_poses(world, "tb3_1", 1.0, 1.0, 0.0))
+            await wait_until(lambda: rt.xi is not None)
+            assert rt.xi is not None
+            # Only the position comes from the robot's pose: its target is where it stands.
+            assert rt.xi[2:] == pytest.approx([math.pi / 2, 0.5])
+            assert rt.xi[:2] == pytest.approx([1.0, 0.75], abs=0.01)
+            poses.cancel()
 
     asyncio.run(main())
 

@@ -90,10 +90,11 @@ def test_scale_rate_moves_targets_radially() -> None:
     st.builds(lambda x, y: np.array([x, y, 0.0]), st.floats(-3, 3), st.floats(-3, 3)),
     offsets,
     st.floats(-math.pi, math.pi),
+    st.floats(0.1, 3.0),
 )
 def test_frame_for_gives_a_bumpless_start(
-    pose: np.ndarray, offset: np.ndarray, theta: float
+    pose: np.ndarray, offset: np.ndarray, theta: float, scale: float
 ) -> None:
-    xi = frame_for(pose, offset, theta)
-    assert xi[2] == theta and xi[3] == 1.0
+    xi = frame_for(pose, offset, theta, scale)
+    assert xi[2] == theta and xi[3] == scale
     assert target(xi, np.zeros(4), np.zeros(4), offset).position == pytest.approx(pose[:2])
