@@ -25,6 +25,7 @@ from nav.paths import PathSamples
 from swarm.geometry import BURGER, DiffDriveLimits, FloatArray, wrap_angle
 
 _SHAPE_SAMPLES = 801
+_SAMPLING_SLACK = 2e-3
 
 
 @dataclass(frozen=True)
@@ -163,13 +164,13 @@ def _rest_to_rest_shape() -> tuple[FloatArray, FloatArray, FloatArray, FloatArra
     return u, f, df, ddf
 
 
-def drive_duration(
-    length_m: float, curvature_at: FloatArray, curvature_rate_at: FloatArray, limits: MotionLimits
-) -> float:
+def drive_duration(length_m: float, curvature_at: FloatArray, limits: MotionLimits) -> float:
     """Smallest T for which a rest-to-rest quintic over `length_m` keeps every limit.
 
-    `curvature_at` and `curvature_rate_at` (dk/ds) are sampled at the shape's arc lengths
-    s = L f(u) on `_SHAPE_SAMPLES` points.
+    `curvature_at` is sampled at the shape's arc lengths s = L f(u) on `_SHAPE_SAMPLES`
+    points. The angular acceleration is bounded for the kappa s'' part only: where a fillet
+    meets a line the curvature steps, so w steps by v / r there, which no time scaling can
+    smooth (the tracker's acceleration limiter absorbs it; docs/navigation.md).
     """
     if length_m <= 0:
         return 0.0
@@ -188,10 +189,11 @@ def drive_duration(
     )
     t_speed = float(np.max(length_m * df / cap))
     t_accel = math.sqrt(length_m * float(np.max(np.abs(ddf))) / (k * limits.max_linear_accel_mps2))
-    # dw/dt = kappa s'' + (dkappa/ds) s'^2, both scale as 1/T^2.
-    ang = length_m * np.abs(kappa * ddf) + length_m**2 * np.abs(curvature_rate_at) * df**2
+    # dw/dt = kappa s'' on constant curvature: it scales as 1/T^2.
+    ang = length_m * np.abs(kappa * ddf)
     t_ang = math.sqrt(float(np.max(ang)) / (k * limits.max_angular_accel_radps2))
-    return max(t_speed, t_accel, t_ang)
+    # The bounds hold on the shape samples; the slack covers the peaks between them.
+    return (1.0 + _SAMPLING_SLACK) * max(t_speed, t_accel, t_ang)
 
 
 def turn_duration(angle_rad: float, limits: MotionLimits) -> float:
@@ -206,6 +208,12 @@ def turn_duration(angle_rad: float, limits: MotionLimits) -> float:
     t_speed = a * float(df.max()) / w_cap
     t_accel = math.sqrt(a * float(np.abs(ddf).max()) / (k * limits.max_angular_accel_radps2))
     return max(t_speed, t_accel)
+
+
+def _times(duration: float, dt: float) -> FloatArray:
+    """Sample times in (0, duration], about dt apart, the last one exactly at the end."""
+    n = max(1, math.ceil(duration / dt - 1e-9))
+    return np.linspace(duration / n, duration, n)
 
 
 @dataclass(frozen=True)
@@ -261,8 +269,7 @@ def retime(
         if duration <= 0:
             return
         q = Quintic.fit((0.0, 0.0, 0.0), (delta, 0.0, 0.0), duration)
-        t = np.arange(dt, duration + 0.5 * dt, dt)
-        t[-1] = duration
+        t = _times(duration, dt)
         angle, rate, _, _ = q.derivatives(t)
         ts.append(clock + t)
         xs.append(np.full_like(t, x))
@@ -280,13 +287,16 @@ def retime(
         if length <= 1e-9:
             continue
         kappa = path.curvature[piece]
-        dkappa = np.gradient(kappa, s) if len(s) > 1 else np.zeros_like(s)
         _, f, _, _ = _rest_to_rest_shape()
-        at = f * length
-        duration = drive_duration(length, np.interp(at, s, kappa), np.interp(at, s, dkappa), limits)
+        # The largest curvature next to each shape sample, so that an arc shorter than the
+        # spacing of the shape samples still bounds the speed.
+        at = np.interp(f * length, s, np.arange(len(s), dtype=np.float64))
+        lo = np.floor(at).astype(int)
+        hi = np.minimum(lo + 1, len(s) - 1)
+        near = np.maximum(np.abs(kappa[lo]), np.abs(kappa[hi]))
+        duration = drive_duration(length, near, limits)
         q = Quintic.fit((0.0, 0.0, 0.0), (length, 0.0, 0.0), duration)
-        t = np.arange(dt, duration + 0.5 * dt, dt)
-        t[-1] = duration
+        t = _times(duration, dt)
         pos, speed, _, _ = q.derivatives(t)
         heading_piece = np.unwrap(path.heading[piece])
         ts.append(clock + t)
