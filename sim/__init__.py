@@ -4,7 +4,8 @@ Owns the robot plants (unicycles with the Burger's wheel limits), the pose publi
 poses, or real NatNet over UDP through the mocap bridge), ground truth, the run folder
 (metrics.json, trace.csv, figures) and the process orchestration of a whole simulated swarm.
 
-May import: `swarm`, and `mocap_bridge` for its NatNet encoder. Never the agent or the leader:
+May import: `swarm`, `nav` (the arena's obstacles: contacts and clearance), and
+`mocap_bridge` for its NatNet encoder. Never the agent or the leader:
 the world talks to them over the bus, as real robots would, and `swarm sim` runs them as
 processes.
 """

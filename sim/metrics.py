@@ -18,7 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from swarm.geometry import FloatArray, formation_points
+from nav.map import ObstacleMap
+from swarm.config import ArenaSection
+from swarm.geometry import BURGER, FloatArray, formation_points
 
 SETTLE_TOLERANCE_M = 0.05
 COLLISION_DISTANCE_M = 0.2
@@ -135,6 +137,36 @@ def min_separation(poses: FloatArray) -> tuple[float, int]:
     return (smallest if n > 1 else math.nan), collisions
 
 
+@dataclass(frozen=True)
+class ObstacleContacts:
+    """Each robot's body clearance to the arena's walls and obstacles over the run."""
+
+    clearance: FloatArray  # (T, N): distance from the robot's disc (< 0: touching)
+    episodes: list[tuple[float, str, float, float]]  # (t, robot, x, y) where a contact began
+
+    @property
+    def min_clearance(self) -> float:
+        return float(self.clearance.min()) if self.clearance.size else math.nan
+
+
+def obstacle_contacts(
+    trace: Trace, arena: ArenaSection, robot_radius_m: float = BURGER.robot_radius_m
+) -> ObstacleContacts:
+    """A robot touching an obstacle or crossing a wall is a collision; one per episode."""
+    m = ObstacleMap.from_arena(arena)
+    t_count, n = trace.poses.shape[:2]
+    xy = trace.poses[:, :, :2].reshape(-1, 2)
+    body = (m.clearance(xy) - robot_radius_m).reshape(t_count, n) if xy.size else np.zeros((0, n))
+    episodes: list[tuple[float, str, float, float]] = []
+    touching = body < 0
+    for i, name in enumerate(trace.robots):
+        starts = np.flatnonzero(touching[:, i] & ~np.concatenate([[False], touching[:-1, i]]))
+        for k in starts:
+            x, y = trace.poses[k, i, :2]
+            episodes.append((float(trace.t[k]), name, float(x), float(y)))
+    return ObstacleContacts(body, sorted(episodes))
+
+
 def _r(x: float | None, digits: int = 4) -> float | None:
     return None if x is None or not math.isfinite(x) else round(float(x), digits)
 
@@ -147,6 +179,8 @@ def summarize(
     steady_after_s: float,
     loop: Mapping[str, Any],
     extra: Mapping[str, Any] | None = None,
+    arena: ArenaSection | None = None,
+    robot_radius_m: float = BURGER.robot_radius_m,
 ) -> dict[str, Any]:
     per_robot: dict[str, dict[str, float | None]] = {}
     steady = trace.t >= steady_after_s
@@ -173,6 +207,15 @@ def summarize(
         "collisions": collisions,
         "max_speed_mps": _r(float(np.abs(trace.applied[:, :, 0]).max())) if all_e.size else None,
     }
+    if arena is not None:
+        contacts = obstacle_contacts(trace, arena, robot_radius_m)
+        summary["obstacle_collisions"] = len(contacts.episodes)
+        summary["min_obstacle_clearance_m"] = _r(contacts.min_clearance)
+        for i, name in enumerate(trace.robots):
+            body = contacts.clearance[:, i]
+            per_robot[name]["min_obstacle_clearance_m"] = (
+                _r(float(body.min())) if len(body) else None
+            )
     out: dict[str, Any] = {
         "schema": 1,
         "formation": formation,

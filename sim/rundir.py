@@ -13,7 +13,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from sim.metrics import SETTLE_TOLERANCE_M, Trace
+from sim.metrics import SETTLE_TOLERANCE_M, Trace, obstacle_contacts
+from swarm.config import ArenaSection
+from swarm.geometry import BURGER
 
 COLUMNS_PER_ROBOT = (
     "x",
@@ -48,8 +50,39 @@ def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
     path.write_text(json.dumps(metrics, indent=2) + "\n")
 
 
-def write_figures(out: Path, trace: Trace, title: str) -> list[Path]:
-    """paths.png and errors.png, like the report's figures; skipped without matplotlib."""
+def draw_arena(ax: Any, arena: ArenaSection) -> None:
+    """The arena's bounds (dotted) and its obstacles (grey), on a matplotlib axis."""
+    from matplotlib.patches import Circle, Polygon, Rectangle
+
+    ax.add_patch(
+        Rectangle(
+            (arena.x_min, arena.y_min),
+            arena.x_max - arena.x_min,
+            arena.y_max - arena.y_min,
+            fill=False,
+            ls=":",
+            lw=1,
+            ec="0.3",
+        )
+    )
+    for c in arena.circles:
+        ax.add_patch(Circle(c.center, c.radius_m, fc="0.75", ec="0.4", lw=0.8))
+    for p in arena.polygons:
+        ax.add_patch(Polygon(p.points, closed=True, fc="0.75", ec="0.4", lw=0.8))
+
+
+def write_figures(
+    out: Path,
+    trace: Trace,
+    title: str,
+    arena: ArenaSection | None = None,
+    robot_radius_m: float = BURGER.robot_radius_m,
+) -> list[Path]:
+    """paths.png and errors.png, like the report's figures; skipped without matplotlib.
+
+    With an arena, paths.png also shows its bounds, its obstacles and a red cross where a
+    robot began touching one (sim.metrics.obstacle_contacts).
+    """
     try:
         import matplotlib
 
@@ -59,6 +92,12 @@ def write_figures(out: Path, trace: Trace, title: str) -> list[Path]:
         return []
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     fig, ax = plt.subplots(figsize=(6.5, 6))
+    if arena is not None:
+        draw_arena(ax, arena)
+        hits = obstacle_contacts(trace, arena, robot_radius_m).episodes
+        if hits:
+            xs, ys = [h[2] for h in hits], [h[3] for h in hits]
+            ax.plot(xs, ys, "x", color="red", ms=10, mew=2, label=f"obstacle contact ({len(hits)})")
     for i, name in enumerate(trace.robots):
         c = colours[i % len(colours)]
         ax.plot(trace.targets[:, i, 0], trace.targets[:, i, 1], "--", color=c, lw=1, alpha=0.7)

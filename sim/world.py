@@ -1,5 +1,8 @@
 """The world process: integrates every robot, publishes noisy poses and the ground truth.
 
+With an `[arena]` in the swarm file, its walls and obstacles are solid (sim/obstacles.py):
+a robot that touches one stops there, and the world counts the contacts in its status.
+
 Like the OpenCR firmware, the world applies a command only while it is fresh
 (`world.command_timeout_s`): a robot whose agent died coasts to a stop by itself.
 
@@ -17,6 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from sim.faults import PoseFaults, PoseFaultSpec
+from sim.obstacles import Bumpers
 from sim.plant import Plants
 from swarm.bus import Bus
 from swarm.config import SwarmConfig
@@ -80,6 +84,11 @@ class World:
         self.output = output_factory(bus, self.keys)
         self.frame = 0
         self.faults = PoseFaults(faults, seed) if faults is not None and faults.active else None
+        self.bumpers = (
+            Bumpers(config.arena, config.limits.robot_radius_m)
+            if config.arena is not None
+            else None
+        )
         self.alive: set[str] = set()
         self.fault_clock_start: float | None = None
         self.fault_clock_epoch: float | None = None
@@ -129,7 +138,10 @@ class World:
                 del self.command_at[name]
                 self.timeouts += 1
         if dt > 0:
+            before = self.plants.poses.copy()
             self.plants.step(dt)
+            if self.bumpers is not None:
+                self.plants.poses[:] = self.bumpers.guard(before, self.plants.poses)
         stamp = wall_clock_at(now)
         if now >= self._next_pose:
             self._next_pose += 1.0 / self.cfg.world.pose_rate_hz
@@ -167,6 +179,7 @@ class World:
                 "rejected": self.rejected,
                 "command_timeouts": self.timeouts,
                 "frames_dropped": 0 if self.faults is None else self.faults.dropped,
+                "obstacle_contacts": 0 if self.bumpers is None else self.bumpers.contacts,
                 "fault_clock_epoch": self.fault_clock_epoch or 0.0,
                 **self.ticker.stats.as_fields(),
             }
