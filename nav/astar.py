@@ -72,7 +72,10 @@ def search(
         (w - 1, SQRT2),
         (w + 1, SQRT2),
     ]
-    cost = [math.inf] * len(free_list)
+    # Blocked cells cost -1: no real cost is lower, so one comparison in the inner loop
+    # rejects a blocked neighbour, an already settled one (the heuristic is consistent), and
+    # a worse route alike.
+    cost = np.where(free.ravel(), math.inf, -1.0).tolist()
     parent = [-1] * len(free_list)
     closed = bytearray(len(free_list))
     cost[s] = 0.0
@@ -91,8 +94,6 @@ def search(
         base = cost[node]
         for step, length in moves:
             nxt = node + step
-            if not free_list[nxt] or closed[nxt]:
-                continue
             c = base + length
             if c < cost[nxt]:
                 cost[nxt] = c

@@ -20,8 +20,9 @@ from swarm.geometry import FloatArray
 
 SAMPLE_STEP_M = 0.01
 _MIN_TURN_RAD = 1e-6
-# Bisection steps on the fillet radius: 2^-14 of the largest radius is well under 0.1 mm.
-_BISECTIONS = 14
+# Fillet radii tried, as fractions of the largest that fits: each 20 % below the last.
+_RADIUS_LADDER = 0.8 ** np.arange(24)
+_MIN_RADIUS_M = 1e-3
 
 
 @dataclass(frozen=True)
@@ -178,22 +179,37 @@ def _best_fillet(
     clearance_m: float,
     step_m: float,
 ) -> _Fillet | None:
-    if r_max <= 1e-4:
+    """The largest of a geometric ladder of radii (down from r_max) whose arc keeps clear.
+
+    One clearance query for the whole ladder: every candidate arc sampled with the same
+    number of points, half a sample step apart on the largest.
+    """
+    if r_max <= _MIN_RADIUS_M:
         return None
-
-    def ok(r: float) -> bool:
-        if obstacles is None:
-            return True
-        arc = _fillet(p_prev, p, p_next, r).sample(step_m / 4)
-        return bool(obstacles.clearance(arc).min() >= clearance_m + 1e-6)
-
-    if ok(r_max):
+    if obstacles is None:
         return _fillet(p_prev, p, p_next, r_max)
-    lo, hi = 0.0, r_max
-    for _ in range(_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return _fillet(p_prev, p, p_next, lo) if lo > 1e-4 and ok(lo) else None
+    radii = r_max * _RADIUS_LADDER
+    radii = radii[radii > _MIN_RADIUS_M]
+    first = _fillet(p_prev, p, p_next, r_max)
+    n = max(2, math.ceil(abs(first.sweep) * r_max / (step_m / 2)) + 1)
+    arcs = [_fillet(p_prev, p, p_next, float(r)) for r in radii]
+    u = np.linspace(0.0, 1.0, n)
+    angles = np.array([f.start_angle + u * f.sweep for f in arcs])
+    centres = np.array([f.centre for f in arcs])
+    pts = np.stack(
+        [
+            centres[:, 0:1] + radii[:, None] * np.cos(angles),
+            centres[:, 1:2] + radii[:, None] * np.sin(angles),
+        ],
+        axis=-1,
+    ).reshape(-1, 2)
+    # Clearance is 1-Lipschitz: every point of an arc is within half a sample spacing (of
+    # arc length) of a checked one, so that much more clearance covers the whole arc.
+    spacing = np.abs(first.sweep) * radii / (n - 1)
+    least = obstacles.clearance(pts).reshape(len(radii), n).min(axis=1)
+    ok = least >= clearance_m + 0.5 * spacing + 1e-9
+    good = np.flatnonzero(ok)
+    return arcs[int(good[0])] if len(good) else None
 
 
 def _assemble(
