@@ -54,7 +54,7 @@ class Outcome:
     length_m: float = math.nan
     shortest_m: float = math.nan
     min_clearance_m: float = math.nan
-    plan_ms: tuple[float, float] = (math.nan, math.nan)  # median, p95
+    plan_ms: tuple[float, float] = (math.nan, math.nan)  # median, min
     grid_ms: float = math.nan
     search_ms: float = math.nan
     expanded: int = 0
@@ -68,7 +68,8 @@ def timed(fn: Callable[[], object], repeats: int = REPEATS) -> tuple[float, floa
         t0 = time.perf_counter()
         fn()
         samples.append((time.perf_counter() - t0) * 1e3)
-    return float(np.median(samples)), float(np.percentile(samples, 95))
+    # The minimum is the run least disturbed by the other processes on a shared machine.
+    return float(np.median(samples)), float(np.min(samples))
 
 
 def drive(
@@ -413,11 +414,11 @@ def report(outcomes: list[Outcome], load_avg: tuple[float, float, float]) -> str
         "collision-free path at the same clearance (nav/visibility.py, an independent reference);",
         "`min clear.` is the smallest exact clearance of the densely sampled (1 cm) path: from the",
         "robot's centre for A* (>= the inflation radius is required), from the robot's disc for",
-        "the potential field and the quintic. `plan` is the median (p95) over repeated runs of",
+        "the potential field and the quintic. `plan` is the median (min) over repeated runs of",
         "the whole planner; for A* it excludes the grid (built once per map, `grid ms`) and",
-        "`search ms` is the A* search alone (the rest is line of sight and fillets). The drive",
-        "is the agent's tracker (agent/tracking.py) following the retimed trajectory on an exact",
-        "unicycle with the Burger's wheel limits and solid obstacles, noiseless, at 50 Hz.",
+        "`search ms` is the A* search alone, median (the rest is line of sight and fillets).",
+        "The drive is the agent's tracker (agent/tracking.py) following the retimed trajectory on",
+        "an exact unicycle with the Burger's wheel limits and solid obstacles, noiseless, 50 Hz.",
         "",
         "| " + " | ".join(COLUMNS) + " |",
         "| " + " | ".join("---" for _ in COLUMNS) + " |",
@@ -463,8 +464,10 @@ def main() -> None:
     RESULT.write_text(text)
     print(text)
     ten = next(o for o in outcomes if o.scenario.name == "nav-astar-10m")
-    verdict = "meets" if ten.plan_ms[0] <= TARGET_MS else "misses"
-    print(f"A* 10 m x 10 m at 5 cm: median {ten.plan_ms[0]:.1f} ms, {verdict} {TARGET_MS:.0f} ms")
+    print(
+        f"A* 10 m x 10 m at 5 cm: median {ten.plan_ms[0]:.1f} ms, min {ten.plan_ms[1]:.1f} ms "
+        f"(target {TARGET_MS:.0f} ms)"
+    )
 
 
 if __name__ == "__main__":

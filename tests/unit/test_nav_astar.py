@@ -136,3 +136,14 @@ def test_search_finds_an_optimal_grid_path() -> None:
     length = sum(math.dist(a, b) for a, b in itertools.pairwise(cells))
     assert length == pytest.approx(7 * math.sqrt(2) + 7)
     assert expanded <= 30  # the heuristic leads it straight there
+
+
+def test_a_bad_scenario_names_the_field() -> None:
+    data = tomllib.loads((SCENARIOS / "nav-astar.toml").read_text())
+    data["planner"] = "dijkstra"
+    data["arena"]["x_max"] = -5.0
+    with pytest.raises(ValueError) as err:
+        parse_scenario(data, "nav-astar.toml")
+    text = str(err.value)
+    assert "nav-astar.toml: planner:" in text
+    assert "nav-astar.toml: arena:" in text and "x_min < x_max" in text
