@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -84,7 +85,7 @@ class Polygon:
             raise ValueError("polygon has no area")
         object.__setattr__(self, "vertices", v if twice_area > 0 else v[::-1].copy())
 
-    @property
+    @cached_property
     def edges(self) -> tuple[FloatArray, FloatArray]:
         return self.vertices, np.roll(self.vertices, -1, axis=0)
 
