@@ -10,7 +10,8 @@ Modules, pure first: `plant`, `faults`, `metrics`, `report` (fault figures, summ
 from the bus), `processes` (children), `waiting`, `errors`; `orchestrator` (`run_sim`, the
 steps of `swarm sim`), `record` (`swarm record`), `bench`, `cli`.
 
-May import: `swarm`, and `mocap_bridge` for its NatNet encoder. Never the agent or the leader:
+May import: `swarm`, `nav` (the arena's obstacles: contacts and clearance), and
+`mocap_bridge` for its NatNet encoder. Never the agent or the leader:
 the world talks to them over the bus, as real robots would, and `swarm sim` runs them as
 processes.
 """

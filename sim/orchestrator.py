@@ -347,6 +347,8 @@ class _Run:
             control_rate_hz=self.cfg.control.rate_hz,
             steady_after_s=steady_after,
             loop=aggregate_loops({r: rec.status.get(r, {}) for r in self.robots}),
+            arena=self.cfg.arena,
+            robot_radius_m=self.cfg.limits.robot_radius_m,
             extra={
                 "interrupted": self.interrupted,
                 "seed": opts.seed,
@@ -358,7 +360,15 @@ class _Run:
                 "faults": faults,
             },
         )
-        write_run_folder(self.out, metrics, trace, plan["formation"], opts.figures)
+        write_run_folder(
+            self.out,
+            metrics,
+            trace,
+            plan["formation"],
+            opts.figures,
+            arena=self.cfg.arena,
+            robot_radius_m=self.cfg.limits.robot_radius_m,
+        )
         return metrics
 
 

@@ -64,7 +64,16 @@ async def record(
         control_rate_hz=cfg.control.rate_hz,
         steady_after_s=steady_after_s if steady_after_s is not None else duration_s / 2,
         loop=aggregate_loops({r: rec.status.get(r, {}) for r in robots}),
+        arena=cfg.arena,
+        robot_radius_m=cfg.limits.robot_radius_m,
         extra={"interrupted": stop.is_set(), "recorded_by": "swarm record"},
     )
-    write_run_folder(out, metrics, trace, formation)
+    write_run_folder(
+        out,
+        metrics,
+        trace,
+        formation,
+        arena=cfg.arena,
+        robot_radius_m=cfg.limits.robot_radius_m,
+    )
     return metrics

@@ -34,8 +34,13 @@ MAY_IMPORT: dict[str, tuple[str, ...]] = {
     "leader": ("swarm",),
     "mocap_bridge": ("swarm",),  # a decoder: never the agent, the leader or the sim
     "tb3_driver": ("swarm",),  # the drivers: likewise
-    "sim": ("swarm", "mocap_bridge"),  # its NatNet encoder; agent and leader run as processes
+    "sim": (
+        "swarm",
+        "nav",
+        "mocap_bridge",
+    ),  # its NatNet encoder; agent and leader run as processes
     "doctor": ("swarm",),  # back ends' checks come through entry points
+    "nav": ("swarm",),  # maps and planners, for the sim's obstacles and the agents' paths
 }
 
 # Pure modules (with their submodules): no zenoh, no asyncio, even through what they import.
@@ -60,6 +65,8 @@ PURE: tuple[str, ...] = (
     "sim.plant",
     "sim.metrics",
     "sim.report",
+    "sim.obstacles",
+    "nav",
     "sim.options",
     "leader.formation_file",
     "swarm.geometry",
@@ -155,7 +162,7 @@ def test_every_installed_package_is_in_the_table() -> None:
         ("tb3_driver.serial", "agent.tracking", "tb3_driver may import: swarm"),
         ("mocap_bridge.bridge", "leader.reference", "mocap_bridge may import: swarm"),
         ("tb3_driver.base", "sim.world", "tb3_driver.base imports sim.world"),
-        ("sim.world", "agent.runtime", "sim may import: swarm, mocap_bridge"),
+        ("sim.world", "agent.runtime", "sim may import: swarm, nav, mocap_bridge"),
     ],
 )
 def test_a_forbidden_import_is_named(importer: str, imported: str, expect: str) -> None:
