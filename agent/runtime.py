@@ -17,8 +17,9 @@ from typing import TypeVar
 
 import numpy as np
 
-from agent.consensus import Neighbour, consensus_step
+from agent.consensus import Neighbour, consensus_step, propagate
 from agent.deadlock import DeadlockState, steer
+from agent.envelope import Envelope, Refusals, finite_command
 from agent.estimator import FilterConfig, PoseFilter
 from agent.formation import frame_for, target
 from agent.membership import informed_set
@@ -66,6 +67,8 @@ class Counters:
     safety_modified: int = 0
     safety_escapes: int = 0
     safety_relaxed: int = 0
+    neighbour_clipped: int = 0
+    geofence_stops: int = 0
 
 
 class AgentRuntime:
@@ -108,6 +111,11 @@ class AgentRuntime:
         self.deadlock = DeadlockState()
         self._constrained = False
         self.stop_reason = ""
+
+        self.envelope = Envelope.from_config(config.envelope, config.limits, config.arena)
+        self.refusals = Refusals(config.envelope.implausible_stop_s)
+        self._resets_seen = 0
+        self._pose_hold_until = -math.inf
 
         self.pose: Received | None = None
         # (key, robot) -> (frame, receive time) of the last pose taken from that key
@@ -189,6 +197,13 @@ class AgentRuntime:
     def _take_pose(self, key: str, msg: Pose) -> None:
         who = msg.robot
         now = self._now()
+        absurd = self.envelope.check_pose(msg.x, msg.y)
+        if absurd is not None:
+            if who == self.robot:
+                self.refusals.refuse("pose", absurd, now)
+            else:
+                self.refusals.count(absurd)
+            return
         fresh_s = self.cfg.timeouts.pose_s
         if msg.frame > 0:
             # Not newer than the last one taken from this key, which is still fresh: a
@@ -215,6 +230,7 @@ class AgentRuntime:
             self.motion.observe(who, msg.x, msg.y, msg.yaw, now)
             return
         self.pose = Received(msg, now)
+        self.refusals.accept("pose")
         # The pose was taken `latency` ago (source stamp, bounded: clocks may differ).
         latency = min(max(time.time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
         self.pose_filter.update(msg.x, msg.y, msg.yaw, now - latency)
@@ -231,6 +247,11 @@ class AgentRuntime:
         if old is not None and self._is_replay(old, msg.seq, self.cfg.timeouts.neighbour_s):
             self.counters.stale += 1
             return
+        absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel)
+        if absurd is not None:
+            # Counted, never a reason to stop: the other neighbours and the leader carry on.
+            self.refusals.count(absurd)
+            return
         self.states[who] = Received(msg, self._now())
 
     def on_leader(self, key: str, payload: bytes) -> None:
@@ -243,6 +264,11 @@ class AgentRuntime:
         ):
             self.counters.stale += 1
             return
+        absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel)
+        if absurd is not None:
+            self.refusals.refuse("leader", absurd, self._now())
+            return
+        self.refusals.accept("leader")
         self.leader = Received(msg, self._now())
 
     def on_formation(self, key: str, payload: bytes) -> None:
@@ -252,6 +278,11 @@ class AgentRuntime:
         offset = msg.offsets.get(self.robot)
         if offset is None:
             return
+        absurd = self.envelope.check_offset(offset)
+        if absurd is not None:
+            self.refusals.refuse("formation", absurd, self._now())
+            return
+        self.refusals.accept("formation")
         self.offset = np.array(offset, dtype=np.float64)
         self.formation_version = msg.version
 
@@ -343,9 +374,17 @@ class AgentRuntime:
     def _update_estimate(self, now: float) -> str:
         """One consensus step (eqs. 3.35/3.36) to `now`; whom it heard: the mode to report."""
         assert self.xi is not None
-        neighbours = self._neighbour_inputs(now)
-        leader = self._leader_input(now)
         elapsed = now - self._xi_at
+        own_now = propagate(self.xi, self.xi_rate, elapsed, self.xi_accel)
+        own_rate = self.xi_rate + self.xi_accel * elapsed
+        neighbours = []
+        for n in self._neighbour_inputs(now):
+            # Bounded influence: a neighbour far from our own estimate pulls no harder than
+            # one at the bound, so one faulty neighbour cannot drag the formation away.
+            if self.envelope.disagrees(n, own_now):
+                self.counters.neighbour_clipped += 1
+            neighbours.append(self.envelope.bounded(n, own_now, own_rate))
+        leader = self._leader_input(now)
         self._xi_at = now
         result = consensus_step(
             self.xi,
@@ -362,6 +401,18 @@ class AgentRuntime:
         return "informed" if leader is not None else ("consensus" if neighbours else "alone")
 
     def tick(self, now: float) -> None:
+        try:
+            self._tick(now)
+        except (ArithmeticError, ValueError) as exc:
+            # Inputs are bounded by the envelope, so this is a bug or an input it missed:
+            # either way the robot stops, and the estimate restarts from its own pose.
+            self.xi = None
+            self.xi_rate = np.zeros(4)
+            self.xi_accel = np.zeros(4)
+            self._stop("fault", now, f"control arithmetic failed: {exc.__class__.__name__}")
+            self._publish(now)
+
+    def _tick(self, now: float) -> None:
         estimate = self.pose_filter.estimate(now)
         self.estimate = estimate
         if self.xi is None and estimate.usable and self.offset is not None:
@@ -385,12 +436,32 @@ class AgentRuntime:
             self._publish(now)
             return
         pose = estimate.pose()
+        resets = self.pose_filter.stats.resets
+        if resets != self._resets_seen:
+            # The filter jumped onto a pose far from the track: stand still until it has
+            # held for a while, rather than drive at once from a position just made up.
+            self._resets_seen = resets
+            self._pose_hold_until = now + self.cfg.envelope.pose_reset_hold_s
+        if now < self._pose_hold_until:
+            self._stop("pose-hold", now, "own pose jumped: waiting for it to hold still")
+            self._publish(now)
+            return
+        implausible = self.refusals.implausible(now)
+        if implausible is not None:
+            self._stop("implausible", now, implausible)
+            self._publish(now)
+            return
         if self.offset is None or self.xi is None:
             self._stop("no-formation", now, "no formation template from the leader yet")
             self._publish(now)
             return
         tgt = target(self.xi, self.xi_rate, self.xi_accel, self.offset)
         self.target = tgt.position
+        if not self.envelope.target_inside(float(tgt.position[0]), float(tgt.position[1])):
+            self.counters.geofence_stops += 1
+            self._stop("geofence", now, "target outside the arena")
+            self._publish(now)
+            return
         frame_age = math.inf if self._frame_at is None else now - self._frame_at
         if self.cfg.safety.enabled and frame_age > self.cfg.timeouts.pose_s:
             # Our own pose can arrive without the frames (a source that publishes only
@@ -450,6 +521,14 @@ class AgentRuntime:
             self.counters.safety_relaxed += first.relaxed or safe.relaxed
         else:
             v, w = accel_limited(v, w)
+        fenced = self.envelope.fence(float(pose[0]), float(pose[1]), float(pose[2]), v)
+        if fenced != v:
+            self.counters.geofence_stops += 1
+            v = fenced
+        if not finite_command(v, w):
+            self._stop("fault", now, "non-finite command")
+            self._publish(now)
+            return
         self.command = (v, w)
         self.mode = heard
         self.stop_reason = ""
@@ -499,6 +578,9 @@ class AgentRuntime:
             "stale": self.counters.stale,
             "spoofed": self.counters.spoofed,
             "failovers": self.counters.failovers,
+            **{f"envelope_{r}": n for r, n in self.refusals.counts.items()},
+            "envelope_neighbour_clipped": self.counters.neighbour_clipped,
+            "geofence_stops": self.counters.geofence_stops,
             "stop_reason": self.stop_reason,
             "pose_status": est.status,
             "pose_std_mm": est.std_xy * 1e3 if math.isfinite(est.std_xy) else -1.0,

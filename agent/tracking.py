@@ -153,7 +153,13 @@ def limit(
     max_linear_accel: float,
     max_angular_accel: float,
 ) -> tuple[float, float]:
-    """Wheel saturation (curvature kept), then acceleration limits, then saturation again."""
+    """Wheel saturation (curvature kept), then acceleration limits, then saturation again.
+
+    A non-finite request is a stop, not a step towards it: clamping NaN would hand back the
+    previous command plus one acceleration step, a number nothing downstream could tell apart.
+    """
+    if not (math.isfinite(v) and math.isfinite(w)):
+        return 0.0, 0.0
     v, w = saturate_wheels(v, w, limits)
     pv, pw = previous
     dv_max, dw_max = max_linear_accel * dt, max_angular_accel * dt

@@ -268,6 +268,44 @@ class ArenaSection(_Section):
         )
 
 
+class EnvelopeSection(_Section):
+    """The agent's plausibility checks on its inputs and its geofence (agent/envelope.py).
+
+    Speeds and accelerations of a formation state are bounded by `rate_margin` times the
+    robot's `[limits]`: a reference faster than that is one no robot could follow.
+    """
+
+    # Without an [arena], positions must lie within this square around the origin.
+    no_arena_bound_m: Positive = 50.0
+    # How far outside the arena a formation centre or a measured pose may claim to be.
+    arena_margin_m: NonNegative = 0.5
+    scale_min: Positive = 0.05
+    scale_max: Positive = 10.0
+    max_offset_m: Positive = 10.0
+    rate_margin: Annotated[float, Field(ge=1)] = 2.0
+    max_scale_rate_per_s: Positive = 2.0
+    max_scale_accel_per_s2: Positive = 20.0
+    # A neighbour's estimate is saturated to within these of the agent's own before it is
+    # averaged in (bounded influence), its rate likewise.
+    disagreement_m: Positive = 0.5
+    disagreement_rad: Positive = 0.5
+    disagreement_scale: Positive = 0.3
+    rate_disagreement_mps: Positive = 0.1
+    rate_disagreement_radps: Positive = 0.5
+    rate_disagreement_scale: Positive = 0.2
+    # Inputs refused for this long (the leader's, the formation's, the own pose) stop the robot.
+    implausible_stop_s: Positive = 1.0
+    # After the pose filter re-initialised onto a jumped pose, the robot stands still until
+    # the new track has been accepted without a break for this long.
+    pose_reset_hold_s: Positive = 1.0
+
+    @model_validator(mode="after")
+    def _scale_range(self) -> EnvelopeSection:
+        if self.scale_max <= self.scale_min:
+            raise ValueError("scale_max must exceed scale_min")
+        return self
+
+
 class SwarmConfig(_Section):
     name: Name = "default"
     robots: Annotated[list[Robot], Field(min_length=1)]
@@ -281,6 +319,7 @@ class SwarmConfig(_Section):
     world: WorldSection = WorldSection()
     # No arena means no geofence and no static obstacles (the sim supplies its own default).
     arena: ArenaSection | None = None
+    envelope: EnvelopeSection = EnvelopeSection()
 
     @model_validator(mode="after")
     def _consistent(self) -> SwarmConfig:
