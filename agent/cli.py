@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import math
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -28,9 +30,16 @@ def agent(
     fault_injection: Annotated[
         bool, typer.Option(hidden=True, help="Obey the sim's partition faults (tests only).")
     ] = False,
+    freeze: Annotated[
+        str | None,
+        typer.Option(
+            hidden=True,
+            help="T:SECONDS: block this agent's event loop at T s after start (tests only).",
+        ),
+    ] = None,
 ) -> None:
     """Run the formation controller of one robot until SIGINT/SIGTERM; the robot stops on exit."""
-    from tb3_driver.base import DriverError, Watchdog, load_driver
+    from tb3_driver.base import WATCHDOG_OPTION, DriverError, Watchdog, load_driver
 
     try:
         cfg = load_config(config)
@@ -47,6 +56,7 @@ def agent(
             # which stays at the full rate.
             frames = ((Keys(cfg.name).poses("*"), hz),)
             profile = dataclasses.replace(profile, downsample=profile.downsample + frames)
+        frozen = parse_freeze(freeze) if freeze is not None else None
     except (ConfigError, DriverError, ValueError) as exc:
         typer.echo(f"agent: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -62,13 +72,34 @@ def agent(
         if fault_injection:
             b = FaultyBus(b, Keys(cfg.name).fault(robot))
         try:
-            options = {"_swarm": cfg.name, **me.driver_options}
+            options = {
+                "_swarm": cfg.name,
+                WATCHDOG_OPTION: cfg.timeouts.watchdog_s,
+                **me.driver_options,
+            }
             drv = Watchdog(factory(robot, options, b), cfg.timeouts.watchdog_s)
+            if frozen is not None:
+                at, seconds = frozen
+                # Blocks the loop itself (time.sleep, not asyncio.sleep): only the driver's
+                # own threads keep running, as when the loop hangs for real.
+                asyncio.get_running_loop().call_later(at, time.sleep, seconds)
             await AgentRuntime(b, cfg, robot, drv).run(stop)
         finally:
             await b.close()
 
     run_until_signal(main)
+
+
+def parse_freeze(text: str) -> tuple[float, float]:
+    """`T:SECONDS` (the agent side of `swarm sim --freeze NAME@T:SECONDS`)."""
+    at, sep, seconds = text.partition(":")
+    try:
+        t, s = float(at), float(seconds)
+    except ValueError:
+        t = s = -1.0
+    if not sep or not (t >= 0 and s > 0) or not (math.isfinite(t) and math.isfinite(s)):
+        raise ValueError(f"--freeze {text!r}: expected T:SECONDS, T >= 0 and SECONDS > 0")
+    return t, s
 
 
 def register(app: typer.Typer) -> None:

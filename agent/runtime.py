@@ -27,6 +27,7 @@ from agent.safety import MotionTracker, Other, SafetyParams, check_params, safe_
 from agent.tracking import MoveToPoseGains, TrackerState, TrackGains, limit, move_to_pose, track
 from swarm.bus import Bus
 from swarm.config import SwarmConfig
+from swarm.freshness import Freshness, FreshnessRules, new_epoch
 from swarm.geometry import saturate_wheels
 from swarm.protocol import (
     AgentState,
@@ -136,6 +137,16 @@ class AgentRuntime:
         self.mode = "starting"
         self.target = np.zeros(2)
         self.seq = 0
+        self.epoch = new_epoch()
+        env = config.envelope
+        self.freshness = Freshness(
+            FreshnessRules(
+                stale_s=max(config.timeouts.neighbour_s, config.timeouts.leader_extrapolate_s),
+                clock_skew_s=env.clock_skew_s,
+                max_rate_hz=env.max_message_rate_hz,
+            )
+        )
+        self.formation_epoch = -1
         self.counters = Counters()
         self._next_status = 0.0
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -152,14 +163,6 @@ class AgentRuntime:
         except ProtocolError:
             self.counters.rejected += 1
             return None
-
-    def _is_replay(self, old: Received, seq: int, timeout_s: float) -> bool:
-        """Not newer than the last message kept, which is still fresh.
-
-        A restarted publisher starts again at seq 1: it is accepted once the old one is stale.
-        """
-        old_seq = getattr(old.message, "seq", -1)
-        return bool(seq <= old_seq and self._now() - old.at < timeout_s)
 
     def on_pose(self, key: str, payload: bytes) -> None:
         """Our own pose, on its per-robot key: it feeds the filter."""
@@ -243,8 +246,7 @@ class AgentRuntime:
         if msg.robot != who or who not in self.neighbours:
             self.counters.spoofed += 1
             return
-        old = self.states.get(who)
-        if old is not None and self._is_replay(old, msg.seq, self.cfg.timeouts.neighbour_s):
+        if self.freshness.check(who, msg.epoch, msg.seq, self._now(), time.time_ns()):
             self.counters.stale += 1
             return
         absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel)
@@ -258,10 +260,7 @@ class AgentRuntime:
         msg = self._decode(key, payload, LeaderState)
         if msg is None:
             return
-        old = self.leader
-        if old is not None and self._is_replay(
-            old, msg.seq, self.cfg.timeouts.leader_extrapolate_s
-        ):
+        if self.freshness.check("leader", msg.epoch, msg.seq, self._now(), time.time_ns()):
             self.counters.stale += 1
             return
         absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel)
@@ -275,6 +274,14 @@ class AgentRuntime:
         msg = self._decode(key, payload, Formation)
         if msg is None:
             return
+        if (msg.epoch, msg.version) == (self.formation_epoch, self.formation_version):
+            return  # the periodic republication of the template we hold
+        # A template never goes back: an older version, or one of an older leader session.
+        if self.freshness.check(
+            "leader formation", msg.epoch, msg.version, self._now(), time.time_ns()
+        ):
+            self.counters.stale += 1
+            return
         offset = msg.offsets.get(self.robot)
         if offset is None:
             return
@@ -285,6 +292,7 @@ class AgentRuntime:
         self.refusals.accept("formation")
         self.offset = np.array(offset, dtype=np.float64)
         self.formation_version = msg.version
+        self.formation_epoch = msg.epoch
 
     def on_alive(self, key: str, alive: bool) -> None:
         who = self.keys.last_chunk(key)
@@ -548,6 +556,7 @@ class AgentRuntime:
             state = AgentState(
                 robot=self.robot,
                 seq=self.seq,
+                epoch=self.epoch,
                 stamp=wall_clock_at(now),
                 xi=tuple(float(x) for x in self.xi),  # type: ignore[arg-type]
                 xi_rate=tuple(float(x) for x in self.xi_rate),  # type: ignore[arg-type]

@@ -19,6 +19,7 @@ from leader.gather import GatherGate, assign_slots, slot_errors
 from leader.pace import Pace, PaceRule, blind_robots
 from leader.reference import Plan
 from swarm.bus import Bus, Subscription
+from swarm.freshness import new_epoch
 from swarm.geometry import wrap_angle
 from swarm.protocol import (
     Formation,
@@ -61,6 +62,7 @@ class LeaderRuntime:
         self.wait_for_robots = wait_for_robots
         self.t0: float | None = None
         self.seq = 0
+        self.epoch = new_epoch()
         self._next_formation = 0.0
         self._next_status = 0.0
         self.gate = GatherGate(plan.gather) if plan.gather is not None else None
@@ -72,7 +74,9 @@ class LeaderRuntime:
         self._formation: Formation | None = None
         self._assign_by: float | None = None
         if plan.gather is None or not plan.gather.assign:
-            self._formation = Formation(formation=plan.name, version=1, offsets=self.offsets)
+            self._formation = Formation(
+                formation=plan.name, version=1, epoch=self.epoch, offsets=self.offsets
+            )
         self.positions: dict[str, tuple[float, float, float]] = {}  # x, y, receipt time
         # A static plan has nothing to pace; not reading 8 robots' poses at 120 Hz then
         # spares the router and the cores (an 8-robot crossing on 2 cores needs them).
@@ -132,7 +136,9 @@ class LeaderRuntime:
             self.assignment = "nearest slots"
         elif now < self._assign_by:
             return
-        self._formation = Formation(formation=self.plan.name, version=1, offsets=self.offsets)
+        self._formation = Formation(
+            formation=self.plan.name, version=1, epoch=self.epoch, offsets=self.offsets
+        )
 
     def tick(self, now: float) -> None:
         if self._formation is None:
@@ -160,6 +166,7 @@ class LeaderRuntime:
         self.seq += 1
         msg = LeaderState(
             seq=self.seq,
+            epoch=self.epoch,
             stamp=wall_clock_at(now),
             formation=self.plan.name,
             xi=(xi[0], xi[1], wrap_angle(xi[2]), xi[3]),

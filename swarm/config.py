@@ -293,6 +293,10 @@ class EnvelopeSection(_Section):
     rate_disagreement_mps: Positive = 0.1
     rate_disagreement_radps: Positive = 0.5
     rate_disagreement_scale: Positive = 0.2
+    # Replay refusal (swarm/freshness.py): a source's start time may be this far ahead of
+    # ours (clock skew), and none numbers its messages faster than max_message_rate_hz.
+    clock_skew_s: Positive = 60.0
+    max_message_rate_hz: Positive = 500.0
     # Inputs refused for this long (the leader's, the formation's, the own pose) stop the robot.
     implausible_stop_s: Positive = 1.0
     # After the pose filter re-initialised onto a jumped pose, the robot stands still until

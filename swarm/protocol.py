@@ -93,6 +93,7 @@ class AgentState(Message):
     kind: ClassVar[str] = "state"
     robot: Name
     seq: Seq
+    epoch: Seq = 0  # the publisher's session (swarm/freshness.py); 0: not numbered
     stamp: Finite
     xi: Vec4
     xi_rate: Vec4
@@ -108,6 +109,7 @@ class LeaderState(Message):
 
     kind: ClassVar[str] = "leader"
     seq: Seq
+    epoch: Seq = 0  # the publisher's session (swarm/freshness.py); 0: not numbered
     stamp: Finite
     formation: Annotated[str, Field(max_length=64)]
     xi: Vec4
@@ -121,6 +123,7 @@ class Formation(Message):
     kind: ClassVar[str] = "formation"
     formation: Annotated[str, Field(max_length=64)]
     version: Seq
+    epoch: Seq = 0  # the leader's session: (epoch, version) never goes back
     offsets: Annotated[dict[Name, Vec2], Field(max_length=1024)]
 
 

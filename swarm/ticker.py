@@ -102,6 +102,12 @@ class Ticker:
             if now - due > self.period_s:
                 self.stats.deadline_misses += 1
                 k = math.floor((now - start) / self.period_s)
+                # Late: let every other ready task run first (the watchdog, the bus inbox),
+                # so a sustained overrun slows the control loop instead of starving them.
+                await asyncio.sleep(0)
+                if stop.is_set():
+                    break
+                now = loop.time()
             if last_start is not None:
                 self.stats.period.add((now - last_start) * 1e3)
             last_start = now

@@ -60,6 +60,51 @@ CONTEXT_PREFIX = "_"
 """Option keys the agent adds for context (`_swarm`: the swarm name), not from the user."""
 
 
+WATCHDOG_OPTION = "_watchdog_s"
+"""The context key carrying the swarm file's `timeouts.watchdog_s` to a back end."""
+
+
+def watchdog_s(options: Mapping[str, Any]) -> float:
+    """The command deadline a back end's own thread enforces (the swarm file's, by default)."""
+    from swarm.config import TimeoutsSection
+
+    value = options.get(WATCHDOG_OPTION, TimeoutsSection().watchdog_s)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise DriverError(f"{WATCHDOG_OPTION} must be a positive number of seconds, got {value!r}")
+    return float(value)
+
+
+class CommandDeadline:
+    """The newest command's age, read by a back end's worker thread.
+
+    The asyncio Watchdog below cannot run while the event loop is blocked; a worker thread
+    that keeps resending the last command would then drive on. Each worker asks this instead
+    and commands zero once no fresh command came within `timeout_s`, whatever the loop does.
+    """
+
+    def __init__(self, timeout_s: float) -> None:
+        self.timeout_s = timeout_s
+        self.trips = 0
+        self._at = time.monotonic()
+        self._expired = False
+
+    def noted(self) -> None:
+        """A fresh command arrived (called from `send`)."""
+        self._at = time.monotonic()
+        self._expired = False
+
+    def remaining_s(self) -> float:
+        """How long until the newest command expires (0 once it has)."""
+        return max(0.0, self.timeout_s - (time.monotonic() - self._at))
+
+    def expired(self) -> bool:
+        late = time.monotonic() - self._at >= self.timeout_s
+        if late and not self._expired:
+            self._expired = True
+            self.trips += 1
+        return late
+
+
 def user_options(options: Mapping[str, Any]) -> dict[str, Any]:
     """The options a user wrote, without the agent's context keys (for strict validation)."""
     return {k: v for k, v in options.items() if not k.startswith(CONTEXT_PREFIX)}

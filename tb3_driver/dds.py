@@ -35,7 +35,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from swarm.bus import Bus
 from swarm.geometry import yaw_from_quaternion
-from tb3_driver.base import DriverError, Telemetry, user_options
+from tb3_driver.base import CommandDeadline, DriverError, Telemetry, user_options, watchdog_s
+from tb3_driver.opencr import clamp_command
 from tb3_driver.rmw_zenoh import RosNameError, check_domain, dds_topic
 
 log = logging.getLogger(__name__)
@@ -182,9 +183,11 @@ class _DdsLink:
 class DdsDriver:
     """A ROS 2 robot's /cmd_vel over Cyclone DDS, published at a fixed rate."""
 
-    def __init__(self, robot: str, opts: DdsOptions) -> None:
+    def __init__(self, robot: str, opts: DdsOptions, deadline_s: float) -> None:
         self.name = robot
         self.options = opts
+        self.deadline = CommandDeadline(deadline_s)
+        self.clamped = 0
         self._lock = threading.Lock()
         self._command = (0.0, 0.0)
         self._rejected = 0
@@ -217,8 +220,11 @@ class DdsDriver:
             v, w = 0.0, 0.0
             with self._lock:
                 self._rejected += 1
+        cv, cw = clamp_command(v, w)
         with self._lock:
-            self._command = (float(v), float(w))
+            self.clamped += (cv, cw) != (v, w)
+            self._command = (float(cv), float(cw))
+        self.deadline.noted()
 
     async def stop(self) -> None:
         if self._thread is None:
@@ -289,6 +295,10 @@ class DdsDriver:
         while not self._stop.is_set():
             with self._lock:
                 v, w = self._command
+            if self.deadline.expired():
+                # No fresh command (the agent's loop may be blocked): this thread stops
+                # the robot itself rather than republish the last command.
+                v, w = 0.0, 0.0
             try:
                 link.write(v, w)
                 self._update(published=self._snapshot.published + 1)
@@ -371,4 +381,4 @@ class DdsDriver:
 def create(robot: str, options: Mapping[str, Any], bus: Bus | None) -> DdsDriver:
     """The `swarm.drivers` entry point; the bus is not used (DDS is its own network)."""
     del bus
-    return DdsDriver(robot, parse_options(options))
+    return DdsDriver(robot, parse_options(options), watchdog_s(options))

@@ -56,7 +56,8 @@ from typing import Any
 from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
 
 from swarm.bus import Bus
-from tb3_driver.base import DriverError, Telemetry, user_options
+from swarm.config import TimeoutsSection
+from tb3_driver.base import CommandDeadline, DriverError, Telemetry, user_options, watchdog_s
 from tb3_driver.opencr import (
     BAUDRATE,
     CMD_ADDR,
@@ -90,9 +91,12 @@ class SerialSettings:
     retries: int = 3
     connect_timeout_s: float = 3.0
     allow_any_firmware: bool = False
+    # Zero once no command came for this long (the swarm file's timeouts.watchdog_s).
+    watchdog_s: float = TimeoutsSection().watchdog_s
 
     @classmethod
     def from_options(cls, options: Mapping[str, Any]) -> SerialSettings:
+        deadline_s = watchdog_s(options)
         options = user_options(options)
         known = {
             "port": str,
@@ -117,7 +121,7 @@ class SerialSettings:
             if not ok or (kind is not bool and isinstance(raw, bool)):
                 raise DriverError(f"serial driver: option {key} must be {kind.__name__}")
             values[key] = kind(raw)
-        settings = cls(**values)
+        settings = cls(**values, watchdog_s=deadline_s)
         if settings.heartbeat_hz < 10.0:
             raise DriverError(
                 "serial driver: heartbeat_hz must be at least 10 (the firmware stops the "
@@ -288,6 +292,7 @@ class SerialDriver:
         self._odometry = WheelOdometry()
         self._command = (0.0, 0.0)
         self.clamped = 0
+        self.deadline = CommandDeadline(settings.watchdog_s)
 
     # --- the Driver interface ---------------------------------------------------------------
     async def start(self) -> None:
@@ -325,6 +330,7 @@ class SerialDriver:
         cv, cw = clamp_command(v, w)
         if (cv, cw) != (v, w):
             self.clamped += 1
+        self.deadline.noted()
         self._queue.put((cv, cw))
 
     async def stop(self) -> None:
@@ -515,6 +521,8 @@ class SerialDriver:
         last_command_write = 0.0
         while True:
             wait = max(0.0, min(next_beat, next_sample) - time.monotonic())
+            if self._command != (0.0, 0.0):
+                wait = min(wait, self.deadline.remaining_s())
             items: list[object] = []
             with contextlib.suppress(queue.Empty):
                 items.append(self._queue.get(timeout=wait))
@@ -531,6 +539,12 @@ class SerialDriver:
                 self._write_command(link)
                 last_command_write = time.monotonic()
             now = time.monotonic()
+            if self.deadline.expired() and self._command != (0.0, 0.0):
+                # No fresh command (the agent's loop may be blocked): stop here, in the
+                # thread that also keeps the heartbeat alive.
+                self._command = (0.0, 0.0)
+                self._write_command(link)
+                last_command_write = time.monotonic()
             if now >= next_beat:
                 heartbeat = (heartbeat + 1) & 0xFF
                 link.write(FIELDS["heartbeat"].addr, heartbeat_params(heartbeat), "heartbeat")

@@ -25,6 +25,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import threading
 import time
 import uuid
 from collections.abc import Callable, Mapping
@@ -33,9 +34,11 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from swarm.bus import Bus, Subscription
+from swarm.config import TimeoutsSection
 from swarm.geometry import yaw_from_quaternion
 from tb3_driver import cdr, rmw_zenoh
-from tb3_driver.base import DriverError, Telemetry, user_options
+from tb3_driver.base import CommandDeadline, DriverError, Telemetry, user_options, watchdog_s
+from tb3_driver.opencr import clamp_command
 
 log = logging.getLogger(__name__)
 
@@ -135,8 +138,16 @@ class ZenohRos2Driver:
         bus: Bus,
         gid: bytes | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
+        deadline_s: float | None = None,
     ) -> None:
         self.name = robot
+        self.deadline = CommandDeadline(
+            TimeoutsSection().watchdog_s if deadline_s is None else deadline_s
+        )
+        self.clamped = 0
+        self._loop_published_at = time.monotonic()
+        self._guard_stop = threading.Event()
+        self._guard: threading.Thread | None = None
         self.options = opts
         self.key = opts.cmd_key
         # rmw_zenoh gives each publisher a random id, and so do we.
@@ -164,17 +175,28 @@ class ZenohRos2Driver:
         if tokens is not None:
             self._subs.append(self._bus.watch_liveliness(tokens, self._on_token))
         self._task = asyncio.get_running_loop().create_task(self._publish_loop())
+        self._guard_stop.clear()
+        self._guard = threading.Thread(target=self._guard_loop, name=f"ros2-deadline-{self.name}")
+        self._guard.daemon = True
+        self._guard.start()
 
     def send(self, v: float, w: float) -> None:
         if not (math.isfinite(v) and math.isfinite(w)):
             log.warning("%s: non-finite command (%r, %r) replaced by zero", self.name, v, w)
             self._rejected += 1
             v, w = 0.0, 0.0
-        self._command = (float(v), float(w))
+        cv, cw = clamp_command(v, w)
+        self.clamped += (cv, cw) != (v, w)
+        self._command = (float(cv), float(cw))
+        self.deadline.noted()
 
     async def stop(self) -> None:
         if self._task is None:
             return
+        self._guard_stop.set()
+        if self._guard is not None:
+            await asyncio.to_thread(self._guard.join, 1.0)
+            self._guard = None
         self._task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await self._task
@@ -220,12 +242,26 @@ class ZenohRos2Driver:
         period = 1.0 / self.options.rate_hz
         deadline = loop.time()
         while True:
-            self._publish(*self._command)
+            self._loop_published_at = time.monotonic()
+            self._publish(*((0.0, 0.0) if self.deadline.expired() else self._command))
             deadline += period
             now = loop.time()
             if deadline < now:  # the loop stalled: restart the schedule, do not burst
                 deadline = now
             await asyncio.sleep(deadline - now)
+
+    def _guard_loop(self) -> None:
+        """Zero from a thread while the loop's publisher is stalled and commands are stale.
+
+        ROS 2 robots keep their last velocity: a blocked event loop would leave the robot
+        driving. The loop's publisher applies the same deadline whenever it runs, so this
+        thread only publishes while the loop itself is stuck.
+        """
+        period = 1.0 / self.options.rate_hz
+        while not self._guard_stop.wait(period):
+            stalled = time.monotonic() - self._loop_published_at > self.deadline.timeout_s
+            if stalled and self.deadline.expired():
+                self._publish(0.0, 0.0)
 
     def _publish(self, v: float, w: float) -> None:
         try:
@@ -275,4 +311,4 @@ def create(robot: str, options: Mapping[str, Any], bus: Bus | None) -> ZenohRos2
             f"{robot}: the zenoh-ros2 driver publishes through the swarm bus and got none "
             "(swarm drive: give --bus, e.g. --bus client:tcp/ROBOT_IP:7447)"
         )
-    return ZenohRos2Driver(robot, parse_options(options), bus)
+    return ZenohRos2Driver(robot, parse_options(options), bus, deadline_s=watchdog_s(options))

@@ -106,7 +106,9 @@ def test_an_absurd_offset_is_refused() -> None:
         async with running() as (rt, driver, world):
             poses = asyncio.create_task(publish_poses(world, "tb3_1", 0.5, 0.0, 0.0))
             bad = dict(OFFSETS, tb3_1=(1e6, 0.0))
-            world.put(KEYS.leader_formation, encode(Formation(formation="c", version=1, offsets=bad)))
+            world.put(
+                KEYS.leader_formation, encode(Formation(formation="c", version=1, offsets=bad))
+            )
             world.put(KEYS.leader_state, leader(1, (0.0, 0.0, 0.0, 1.0)))
             await wait_until(lambda: rt.refusals.counts["offset"] == 1)
             await wait_until(lambda: rt.mode == "implausible", timeout=5.0)

@@ -44,7 +44,9 @@ def test_absurd_formation_states_are_refused_with_their_reason(
 
 def test_a_followable_state_passes() -> None:
     # Moving at the robot's top speed, turning, the scale growing: all within the margin.
-    assert ENV.check_state((1.9, -1.4, 3.0, 0.5), (0.22, 0.0, 0.5, 0.03), (0.5, 0.0, 1.0, 0.0)) is None
+    assert (
+        ENV.check_state((1.9, -1.4, 3.0, 0.5), (0.22, 0.0, 0.5, 0.03), (0.5, 0.0, 1.0, 0.0)) is None
+    )
     # A centre a little outside the arena (within the margin) is still believable.
     assert ENV.check_state((2.3, 0.0, 0.0, 1.0), REST, REST) is None
 

@@ -88,9 +88,27 @@ def test_rate_keeps_repeating_the_last_command_without_new_sends() -> None:
         bus = RecordingBus()
         driver = make({}, bus)
         await driver.start()
-        driver.send(0.2, -1.0)
-        wanted = cdr.encode_twist(cdr.Twist.planar(0.2, -1.0))
+        driver.send(0.1, -1.0)
+        wanted = cdr.encode_twist(cdr.Twist.planar(0.1, -1.0))
         await until(lambda: sum(p[1] == wanted for p in bus.puts) >= 5, "five repeats")
+        await driver.stop()
+
+    run(body)
+
+
+def test_commands_are_clamped_and_expire_into_zero() -> None:
+    async def body() -> None:
+        bus = RecordingBus()
+        driver = ZenohRos2Driver(
+            "tb3_1", parse_options({"rate_hz": RATE}), bus, clock_ns=lambda: FAKE_NS, deadline_s=0.2
+        )
+        await driver.start()
+        driver.send(5.0, 0.0)  # beyond the Burger's limits
+        assert driver.clamped == 1 and driver.telemetry().extra["command"][0] <= 0.22
+        zero = cdr.encode_twist(cdr.Twist.planar(0.0, 0.0))
+        # No fresh command: the publisher stops the robot by itself.
+        await until(lambda: bool(bus.puts) and bus.puts[-1][1] == zero, "a zero")
+        assert driver.deadline.trips == 1
         await driver.stop()
 
     run(body)
