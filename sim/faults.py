@@ -99,3 +99,37 @@ class PoseFaults:
             _, f, st, p = self._delayed.popleft()
             out.append((f, st, p))
         return out
+
+
+@dataclass(frozen=True)
+class Freeze:
+    """`swarm sim --freeze NAME@T:SECONDS`: block that agent's event loop at T for SECONDS.
+
+    The agent process does it itself (its hidden `--freeze T:SECONDS`): the loop sleeps in
+    `time.sleep`, so only its threads (the driver's worker) keep running.
+    """
+
+    robot: str
+    at_s: float
+    seconds: float
+
+    @classmethod
+    def parse(cls, spec: str) -> Freeze:
+        name, sep, when = spec.partition("@")
+        at, colon, length = when.partition(":")
+        try:
+            t, s = float(at), float(length)
+        except ValueError:
+            t = s = -1.0
+        if not (sep and colon and name) or not (0 <= t < 1e6 and 0 < s < 1e6):
+            raise ValueError(f"--freeze {spec!r}: expected NAME@T:SECONDS, T >= 0, SECONDS > 0")
+        return cls(name, t, s)
+
+    def agent_args(self) -> list[str]:
+        return ["--freeze", f"{self.at_s}:{self.seconds}"]
+
+
+def freeze_args(freezes: list[Freeze], robot: str) -> list[str]:
+    """The agent options that make `robot` freeze as asked (the last spec for it wins)."""
+    mine = [f for f in freezes if f.robot == robot]
+    return mine[-1].agent_args() if mine else []

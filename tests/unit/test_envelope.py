@@ -129,3 +129,19 @@ def test_a_nan_command_is_a_stop_not_an_acceleration_step() -> None:
     assert limit(0.0, math.inf, (0.1, 0.5), 0.02, lim, 1.0, 8.0) == (0.0, 0.0)
     v, _w = limit(0.2, 0.0, (0.1, 0.0), 0.02, lim, 1.0, 8.0)
     assert v == pytest.approx(0.12)
+
+
+def test_sim_freeze_specs_parse_into_agent_options() -> None:
+    from agent.cli import parse_freeze
+    from sim.faults import Freeze, freeze_args
+
+    f = Freeze.parse("tb3_2@15:3")
+    assert (f.robot, f.at_s, f.seconds) == ("tb3_2", 15.0, 3.0)
+    assert freeze_args([f], "tb3_2") == ["--freeze", "15.0:3.0"]
+    assert freeze_args([f], "tb3_1") == []
+    assert parse_freeze("15.0:3.0") == (15.0, 3.0)
+    for bad in ("tb3_2", "tb3_2@15", "@15:3", "tb3_2@x:3", "tb3_2@15:0"):
+        with pytest.raises(ValueError, match="NAME@T:SECONDS"):
+            Freeze.parse(bad)
+    with pytest.raises(ValueError, match="T:SECONDS"):
+        parse_freeze("3")
