@@ -133,8 +133,21 @@ class MocapBridge:
             self.processing_s.add(self.clock() - event.received_at)
         return sent
 
-    def status(self, now: float, session: NatNetSession) -> Status:
+    def status(
+        self,
+        now: float,
+        session: NatNetSession,
+        foreign: dict[str, int] | None = None,
+        foreign_total: int = 0,
+    ) -> Status:
+        """The bridge's health; `foreign`: datagrams ignored because not from the server."""
         fields: dict[str, float | int | str | bool] = dict(session.stats.fields(now))
+        if foreign is not None:
+            fields["foreign_datagrams"] = foreign_total
+            if foreign:
+                fields["foreign_senders"] = ",".join(
+                    f"{who}={n}" for who, n in sorted(foreign.items())
+                )[:200]
         version = session.version
         fields.update(
             natnet_version=str(version) if version is not None else "unknown",
@@ -181,7 +194,7 @@ async def run_bridge(
             while not stop.is_set():
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(stop.wait(), settings.status_period_s)
-                status = bridge.status(time.time(), client.session)
+                status = bridge.status(time.time(), client.session, client.foreign, client.foreign_total)
                 bus.put(keys.status(settings.source), encode(status))
         finally:
             token.close()

@@ -109,6 +109,8 @@ def mocap(
                     "up_axis": axis.value,
                     "data": f"{multicast or interface}:{data_port}",
                     "server": f"{server}:{command_port}" if connect else None,
+                    # Frames from any other address are ignored and counted in status.
+                    "accept_from": server,
                 }
             )
         )

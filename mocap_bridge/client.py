@@ -109,11 +109,14 @@ class _Endpoint(asyncio.DatagramProtocol):
         self.control = control
 
     def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
-        self.client._datagram(data, self.control)
+        self.client._from(data, self.control, addr)
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable while the server is down, for instance: keep going.
         self.client.socket_errors += 1
+
+
+FOREIGN_SENDERS_MAX = 32
 
 
 class NatNetClient:
@@ -134,6 +137,11 @@ class NatNetClient:
         self._timer: asyncio.Task[None] | None = None
         self._server_info = asyncio.Event()
         self._warned_version = False
+        # Datagrams from anyone but the server, by sender "ip:port" (bounded: a flood of
+        # spoofed sources must not grow it without end).
+        self.foreign: dict[str, int] = {}
+        self.foreign_total = 0
+        self._server_ip = settings.server
 
     @property
     def server_address(self) -> tuple[str, int]:
@@ -141,6 +149,10 @@ class NatNetClient:
 
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
+        # Frames are taken from the server's address only: resolve a host name once.
+        infos = await loop.getaddrinfo(self.settings.server, None, family=socket.AF_INET)
+        self._server_ip = str(infos[0][4][0])
+        log.info("taking NatNet datagrams from %s only (others are counted)", self._server_ip)
         data_sock = open_data_socket(self.settings)
         self._data, _ = await loop.create_datagram_endpoint(
             lambda: _Endpoint(self, control=False), sock=data_sock
@@ -183,6 +195,30 @@ class NatNetClient:
                 if self.settings.request_models and session.model_definitions is None:
                     self.request_model_definitions()
             await asyncio.sleep(self.settings.keepalive_s)
+
+    def accepts(self, addr: tuple[str | Any, int], control: bool) -> bool:
+        """Whether a datagram from `addr` is the server's: its address (and, on the command
+        socket, its command port). Anyone who can reach the data port or the multicast
+        group could otherwise inject rigid bodies."""
+        if str(addr[0]) != self._server_ip:
+            return False
+        return not control or addr[1] == self.settings.command_port
+
+    def _from(self, data: bytes, control: bool, addr: tuple[str | Any, int]) -> None:
+        if self.accepts(addr, control):
+            self._datagram(data, control)
+            return
+        self.foreign_total += 1
+        sender = f"{addr[0]}:{addr[1]}"
+        if sender in self.foreign or len(self.foreign) < FOREIGN_SENDERS_MAX:
+            self.foreign[sender] = self.foreign.get(sender, 0) + 1
+        if self.foreign_total == 1 or self.foreign_total % 1000 == 0:
+            log.warning(
+                "ignored %d datagram(s) not from the NatNet server %s (last from %s)",
+                self.foreign_total,
+                self._server_ip,
+                sender,
+            )
 
     def _datagram(self, data: bytes, control: bool) -> None:
         event = self.session.receive(data, self.clock(), control)
