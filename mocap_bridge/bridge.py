@@ -194,7 +194,9 @@ async def run_bridge(
             while not stop.is_set():
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(stop.wait(), settings.status_period_s)
-                status = bridge.status(time.time(), client.session, client.foreign, client.foreign_total)
+                status = bridge.status(
+                    time.time(), client.session, client.foreign, client.foreign_total
+                )
                 bus.put(keys.status(settings.source), encode(status))
         finally:
             token.close()
