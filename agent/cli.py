@@ -11,6 +11,7 @@ from typing import Annotated
 
 import typer
 
+from swarm.bus._plaintext import require_secure
 from swarm.config import ConfigError, load_config, parse_config
 from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
 from swarm.protocol import Keys
@@ -27,6 +28,9 @@ def agent(
         str | None, typer.Option(help="Override the robot's driver back end.")
     ] = None,
     check: Annotated[bool, typer.Option(help="Validate everything and exit.")] = False,
+    insecure: Annotated[
+        bool, typer.Option(help="Accept a plain-text bus off loopback (no TLS).")
+    ] = False,
     fault_injection: Annotated[
         bool, typer.Option(hidden=True, help="Obey the sim's partition faults (tests only).")
     ] = False,
@@ -50,6 +54,7 @@ def agent(
         me = cfg.robot(robot)
         factory = load_driver(driver or me.driver)
         profile = parse_bus(bus)
+        require_secure(profile, insecure)
         hz = cfg.safety.others_pose_rate_hz
         if hz > 0:
             # The others come from the pose frames; the agent's own pose also has its own key,

@@ -13,6 +13,7 @@ import typer
 
 from leader.catalog import FormationError, builtin_names, resolve, shipped_files
 from leader.reference import Plan
+from swarm.bus._plaintext import require_secure
 from swarm.config import ConfigError, SwarmConfig, default_config, load_config
 from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
 
@@ -70,6 +71,9 @@ def leader(
         bool, typer.Option("--describe", help="Print the formation plan as JSON and exit.")
     ] = False,
     mode: Annotated[ModeChoice | None, typer.Option(help=MODE_HELP)] = None,
+    insecure: Annotated[
+        bool, typer.Option(help="Accept a plain-text bus off loopback (no TLS).")
+    ] = False,
 ) -> None:
     """Publish the virtual leader's formation state xi_d and the formation template."""
     cfg, plan = _load(config, formation, mode)
@@ -82,6 +86,12 @@ def leader(
     from swarm.bus import open_bus
     from swarm.protocol import Keys
 
+    try:
+        profile = parse_bus(bus)
+        require_secure(profile, insecure)
+    except ValueError as exc:
+        typer.echo(f"leader: {exc}", err=True)
+        raise typer.Exit(2) from None
     hz = rate if rate is not None else cfg.leader.rate_hz
     if hz < 20:
         typer.echo("--rate must be at least 20 Hz", err=True)
@@ -90,7 +100,7 @@ def leader(
         typer.echo(note, err=True)
 
     async def main(stop: asyncio.Event) -> None:
-        b = await open_bus(parse_bus(bus))
+        b = await open_bus(profile)
         try:
             lead = cfg.leader
             pace = (

@@ -12,6 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from mocap_bridge.natnet import NatNetDecodeError, NatNetVersion, ServerInfo, decode_packet
+from swarm.bus._plaintext import require_secure
 from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
 
 FALLBACK_VERSION = NatNetVersion(3, 0)
@@ -64,6 +65,9 @@ def mocap(
     ] = "mocap",
     status_period: Annotated[float, typer.Option(help="Seconds between status messages.")] = 1.0,
     check: Annotated[bool, typer.Option(help="Validate the options and exit.")] = False,
+    insecure: Annotated[
+        bool, typer.Option(help="Accept a plain-text bus off loopback (no TLS).")
+    ] = False,
 ) -> None:
     """Run the bridge until SIGINT/SIGTERM: NatNet frames in, poses/<source>, pose/<robot> out."""
     if ctx.invoked_subcommand is not None:
@@ -82,6 +86,7 @@ def mocap(
         axis = UpAxis.parse(up_axis)
         version = _version(natnet_version)
         profile = parse_bus(bus)
+        require_secure(profile, insecure)
         if multicast is not None:
             membership_request(multicast, interface)
         if not 0 < status_period <= 60:

@@ -72,6 +72,14 @@ def router(
     if check:
         typer.echo(json.dumps(dict(profile.json5_items())))
         return
+    import zenoh
+
+    # Refused TLS handshakes and access-control denials are logged below warn by Zenoh:
+    # raise those modules so the router's log shows them (RUST_LOG, if set, wins).
+    zenoh.init_log_from_env_or(
+        "warn,zenoh::net::routing::interceptor::access_control=trace,"
+        "zenoh_transport=debug,zenoh_link_tls=debug"
+    )
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import importlib.util
 import json
+import re
 import shutil
 import socket
 import subprocess
@@ -86,10 +87,11 @@ def secure(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, int
         ]
     )
     assert code == 0
+    router_log = (out / "router.log").open("w")
     router = subprocess.Popen(
         [sys.executable, "-m", "swarm", "router", "--config", str(out / "router.json5")],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+        stdout=router_log,
+        stderr=subprocess.STDOUT,
     )
     try:
         deadline = time.monotonic() + 20
@@ -97,13 +99,14 @@ def secure(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, int
             with socket.socket() as s:
                 if s.connect_ex(("127.0.0.1", port)) == 0:
                     break
-            assert router.poll() is None, router.stderr.read() if router.stderr else ""
+            assert router.poll() is None, (out / "router.log").read_text()
             assert time.monotonic() < deadline, "the TLS router did not listen"
             time.sleep(0.05)
         yield out, port
     finally:
         router.terminate()
         router.wait(10)
+        router_log.close()
 
 
 def profile(out: Path, member: str) -> BusProfile:
@@ -177,6 +180,19 @@ def test_each_member_writes_only_its_own_keys(secure: tuple[Path, int]) -> None:
                 await b.close()
 
     asyncio.run(main())
+    # The router says so: tb3_1's spoofed put on tb3_2's state key is in its log.
+    wait_for_log(out, r"CertCommonName\(tb3_1\).*unauthorized to Put.*swarm/lab/state/tb3_2")
+
+
+def wait_for_log(out: Path, pattern: str, timeout: float = 10.0) -> None:
+    """Until the router's log has a line matching `pattern` (ANSI colours stripped)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        text = re.sub(r"\x1b\[[0-9;]*m", "", (out / "router.log").read_text())
+        if re.search(pattern, text):
+            return
+        assert time.monotonic() < deadline, f"the router log never showed {pattern!r}"
+        time.sleep(0.05)
 
 
 def test_liveliness_tokens_only_under_the_own_name(secure: tuple[Path, int]) -> None:
@@ -227,3 +243,4 @@ def test_a_client_without_a_certificate_is_refused(
 
     with pytest.raises(Exception, match=r"(?i)unable to connect|fail|error"):
         asyncio.run(main())
+    wait_for_log(out, r"zenoh_link_tls.*(no certificates|certificate)")

@@ -115,7 +115,8 @@ def start_swarm(bed: Testbed, tmp: Path, kind: str) -> Feed:
     feed.wait_for(lambda v: v.ready_at is not None, 30, "the observer", check(bed))
 
     def common(host: Host) -> list[str]:
-        return ["--config", str(cfg), "--bus", bus_spec(kind, host, tmp)]
+        # Namespaced addresses are off loopback, in plain text on purpose (no TLS here).
+        return ["--config", str(cfg), "--bus", bus_spec(kind, host, tmp), "--insecure"]
 
     bed.spawn("world", hub, swarm("world", *common(hub), "--starts", str(starts)))
     bed.spawn("leader", hub, swarm("leader", *common(hub), "--formation", "rotating-circle"))
