@@ -11,8 +11,8 @@ A neighbour's estimate that passes these checks can still be wrong. Its pull on 
 consensus is therefore bounded: its state and rate are saturated to within a disagreement
 bound of the agent's own before they are averaged in, so however far a faulty or malicious
 neighbour claims the formation is, it shifts the agent's estimate by no more than a bounded
-rate, and the further off it claims to be the less (see `Envelope.bounded`), against which
-the honest neighbours and the leader keep pulling back.
+rate, and the further off it claims to be than the sources that agree with us, the less (see
+`Envelope.bounded`), against which the honest neighbours and the leader keep pulling back.
 
 The geofence turns a command into a stop when the target lies outside the arena, and drops
 the linear speed of a robot at the boundary whose motion would carry it outward (turning in
@@ -91,10 +91,17 @@ class Envelope:
     max_scale_accel: float
     disagreement: FloatArray  # per component of xi: how far a neighbour may pull
     rate_disagreement: FloatArray
+    # A neighbour's published rate includes its consensus correction, kappa times its own
+    # disagreement, which can be large while the estimates converge: allowed on top.
+    consensus_slack: FloatArray
 
     @classmethod
     def from_config(
-        cls, env: EnvelopeSection, limits: LimitsSection, arena: ArenaSection | None
+        cls,
+        env: EnvelopeSection,
+        limits: LimitsSection,
+        arena: ArenaSection | None,
+        kappa: float,
     ) -> Envelope:
         if arena is None:
             b = env.no_arena_bound_m
@@ -102,6 +109,7 @@ class Envelope:
         else:
             box = Box(arena.x_min, arena.x_max, arena.y_min, arena.y_max)
         m = env.rate_margin
+        span = math.hypot(box.x_max - box.x_min, box.y_max - box.y_min) + 2 * env.arena_margin_m
         return cls(
             arena=box,
             margin_m=env.arena_margin_m,
@@ -123,6 +131,7 @@ class Envelope:
                     env.disagreement_scale,
                 ]
             ),
+            consensus_slack=kappa * np.array([span, math.pi, env.scale_max - env.scale_min]),
             rate_disagreement=np.array(
                 [
                     env.rate_disagreement_mps,
@@ -140,18 +149,20 @@ class Envelope:
         xi: tuple[float, float, float, float],
         rate: tuple[float, float, float, float],
         accel: tuple[float, float, float, float],
+        neighbour: bool = False,
     ) -> str | None:
-        """A formation state (the leader's or a neighbour's estimate): why it is absurd."""
+        """A formation state (the leader's, or a `neighbour`'s estimate): why it is absurd."""
         if not _finite(xi, rate, accel):
             return POSITION
         if not self.arena.contains(xi[0], xi[1], -self.margin_m):
             return POSITION
         if not self.scale_min <= xi[3] <= self.scale_max:
             return SCALE
+        slack = self.consensus_slack if neighbour else np.zeros(3)
         if (
-            math.hypot(rate[0], rate[1]) > self.max_speed_mps
-            or abs(rate[2]) > self.max_turn_radps
-            or abs(rate[3]) > self.max_scale_rate
+            math.hypot(rate[0], rate[1]) > self.max_speed_mps + slack[0]
+            or abs(rate[2]) > self.max_turn_radps + slack[1]
+            or abs(rate[3]) > self.max_scale_rate + slack[2]
         ):
             return RATE
         if (
@@ -176,19 +187,29 @@ class Envelope:
 
     # ---- bounded influence ----
 
-    def bounded(self, n: Neighbour, own_xi: FloatArray, own_rate: FloatArray) -> Neighbour:
+    def ratio(self, n: Neighbour, own_xi: FloatArray) -> float:
+        """How many disagreement bounds `n` (brought to now) lies from our own estimate."""
+        gap = difference(extrapolate(n), own_xi)
+        return float(np.max(np.abs(gap) / self.disagreement))
+
+    def bounded(
+        self, n: Neighbour, own_xi: FloatArray, own_rate: FloatArray, best_ratio: float = 1.0
+    ) -> Neighbour:
         """`n` brought to now, saturated to within the disagreement bounds of our own.
 
         The result has age 0 (its state and rate are already carried to now). Within the
-        bounds nothing changes. Beyond them, the state is clipped to the bound and the
-        weight divided by how many bounds away it was, so the pull of a neighbour d away
-        falls off as 1/d: one claiming the formation is 1000 m off moves us by nothing
-        measurable, while agents that start far apart still converge.
+        bounds nothing changes. Beyond them, the state is clipped to the bound (one source
+        pulls no harder than one at the bound), and the weight falls with the square of
+        how much further off it is than the best-agreeing source (`best_ratio`, the least
+        ratio among this tick's sources). While every source is far (agents that start
+        apart), all keep their weight and the estimates converge; once the honest ones
+        agree, a neighbour claiming the formation is elsewhere weighs next to nothing.
         """
         xi_now = extrapolate(n)
         gap = difference(xi_now, own_xi)
         ratio = float(np.max(np.abs(gap) / self.disagreement))
-        weight = n.weight / ratio if ratio > 1.0 else n.weight
+        relative = ratio / max(1.0, best_ratio)
+        weight = n.weight / relative**2 if relative > 1.0 else n.weight
         clipped = np.clip(gap, -self.disagreement, self.disagreement)
         xi = np.asarray(own_xi, dtype=np.float64) + clipped
         xi[THETA] = wrap_angle(float(xi[THETA]))

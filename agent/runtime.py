@@ -113,7 +113,9 @@ class AgentRuntime:
         self._constrained = False
         self.stop_reason = ""
 
-        self.envelope = Envelope.from_config(config.envelope, config.limits, config.arena)
+        self.envelope = Envelope.from_config(
+            config.envelope, config.limits, config.arena, config.control.kappa
+        )
         self.refusals = Refusals(config.envelope.implausible_stop_s)
         self._resets_seen = 0
         self._pose_hold_until = -math.inf
@@ -249,7 +251,7 @@ class AgentRuntime:
         if self.freshness.check(who, msg.epoch, msg.seq, self._now(), time.time_ns()):
             self.counters.stale += 1
             return
-        absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel)
+        absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel, neighbour=True)
         if absurd is not None:
             # Counted, never a reason to stop: the other neighbours and the leader carry on.
             self.refusals.count(absurd)
@@ -385,14 +387,18 @@ class AgentRuntime:
         elapsed = now - self._xi_at
         own_now = propagate(self.xi, self.xi_rate, elapsed, self.xi_accel)
         own_rate = self.xi_rate + self.xi_accel * elapsed
+        leader = self._leader_input(now)
+        heard = self._neighbour_inputs(now)
+        # Bounded influence: a neighbour far from our own estimate pulls no harder than one
+        # at the bound, and weighs less the further it is off compared with the sources
+        # that agree best, so one faulty neighbour cannot drag the formation away.
+        sources = heard + ([leader] if leader is not None else [])
+        best = min((self.envelope.ratio(n, own_now) for n in sources), default=1.0)
         neighbours = []
-        for n in self._neighbour_inputs(now):
-            # Bounded influence: a neighbour far from our own estimate pulls no harder than
-            # one at the bound, so one faulty neighbour cannot drag the formation away.
+        for n in heard:
             if self.envelope.disagrees(n, own_now):
                 self.counters.neighbour_clipped += 1
-            neighbours.append(self.envelope.bounded(n, own_now, own_rate))
-        leader = self._leader_input(now)
+            neighbours.append(self.envelope.bounded(n, own_now, own_rate, best))
         self._xi_at = now
         result = consensus_step(
             self.xi,

@@ -14,7 +14,7 @@ from swarm.config import ArenaSection, EnvelopeSection, LimitsSection, default_c
 
 LIMITS = LimitsSection()
 ARENA = ArenaSection(x_min=-2.0, x_max=2.0, y_min=-1.5, y_max=1.5)
-ENV = Envelope.from_config(EnvelopeSection(), LIMITS, ARENA)
+ENV = Envelope.from_config(EnvelopeSection(), LIMITS, ARENA, kappa=1.5)
 REST = (0.0, 0.0, 0.0, 0.0)
 
 
@@ -60,7 +60,7 @@ def test_offsets_and_poses_have_bounds() -> None:
 
 def test_without_an_arena_the_generous_bound_applies() -> None:
     cfg = parse_config(default_config(2))
-    env = Envelope.from_config(cfg.envelope, cfg.limits, cfg.arena)
+    env = Envelope.from_config(cfg.envelope, cfg.limits, cfg.arena, cfg.control.kappa)
     bound = cfg.envelope.no_arena_bound_m
     assert env.check_pose(bound - 1.0, 0.0) is None
     assert env.check_pose(bound + cfg.envelope.arena_margin_m + 1.0, 0.0) == POSE_OUTSIDE
