@@ -17,8 +17,9 @@ from typing import TypeVar
 
 import numpy as np
 
-from agent.consensus import Neighbour, consensus_step
+from agent.consensus import Neighbour, consensus_step, propagate
 from agent.deadlock import DeadlockState, steer
+from agent.envelope import Envelope, Refusals, finite_command
 from agent.estimator import FilterConfig, PoseFilter
 from agent.formation import frame_for, target
 from agent.membership import informed_set
@@ -26,6 +27,7 @@ from agent.safety import MotionTracker, Other, SafetyParams, check_params, safe_
 from agent.tracking import MoveToPoseGains, TrackerState, TrackGains, limit, move_to_pose, track
 from swarm.bus import Bus
 from swarm.config import SwarmConfig
+from swarm.freshness import Freshness, FreshnessRules, new_epoch
 from swarm.geometry import saturate_wheels
 from swarm.protocol import (
     AgentState,
@@ -66,6 +68,8 @@ class Counters:
     safety_modified: int = 0
     safety_escapes: int = 0
     safety_relaxed: int = 0
+    neighbour_clipped: int = 0
+    geofence_stops: int = 0
 
 
 class AgentRuntime:
@@ -98,6 +102,13 @@ class AgentRuntime:
         self._constrained = False
         self.stop_reason = ""
 
+        self.envelope = Envelope.from_config(
+            config.envelope, config.limits, config.arena, config.control.kappa
+        )
+        self.refusals = Refusals(config.envelope.implausible_stop_s)
+        self._resets_seen = 0
+        self._pose_hold_until = -math.inf
+
         self.pose: Received | None = None
         # (key, robot) -> (frame, receive time) of the last pose taken from that key
         self._frames_seen: dict[tuple[str, str], tuple[int, float]] = {}
@@ -118,6 +129,16 @@ class AgentRuntime:
         self.mode = "starting"
         self.target = np.zeros(2)
         self.seq = 0
+        self.epoch = new_epoch()
+        env = config.envelope
+        self.freshness = Freshness(
+            FreshnessRules(
+                stale_s=max(config.timeouts.neighbour_s, config.timeouts.leader_extrapolate_s),
+                clock_skew_s=env.clock_skew_s,
+                max_rate_hz=env.max_message_rate_hz,
+            )
+        )
+        self.formation_epoch = -1
         self.counters = Counters()
         self._next_status = 0.0
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -134,14 +155,6 @@ class AgentRuntime:
         except ProtocolError:
             self.counters.rejected += 1
             return None
-
-    def _is_replay(self, old: Received, seq: int, timeout_s: float) -> bool:
-        """Not newer than the last message kept, which is still fresh.
-
-        A restarted publisher starts again at seq 1: it is accepted once the old one is stale.
-        """
-        old_seq = getattr(old.message, "seq", -1)
-        return bool(seq <= old_seq and self._now() - old.at < timeout_s)
 
     def on_pose(self, key: str, payload: bytes) -> None:
         """Our own pose, on its per-robot key: it feeds the filter."""
@@ -179,6 +192,13 @@ class AgentRuntime:
     def _take_pose(self, key: str, msg: Pose) -> None:
         who = msg.robot
         now = self._now()
+        absurd = self.envelope.check_pose(msg.x, msg.y)
+        if absurd is not None:
+            if who == self.robot:
+                self.refusals.refuse("pose", absurd, now)
+            else:
+                self.refusals.count(absurd)
+            return
         fresh_s = self.cfg.timeouts.pose_s
         if msg.frame > 0:
             # Not newer than the last one taken from this key, which is still fresh: a
@@ -205,6 +225,7 @@ class AgentRuntime:
             self.motion.observe(who, msg.x, msg.y, msg.yaw, now)
             return
         self.pose = Received(msg, now)
+        self.refusals.accept("pose")
         # The pose was taken `latency` ago (source stamp, bounded: clocks may differ).
         latency = min(max(time.time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
         self.pose_filter.update(msg.x, msg.y, msg.yaw, now - latency)
@@ -217,9 +238,13 @@ class AgentRuntime:
         if msg.robot != who or who not in self.neighbours:
             self.counters.spoofed += 1
             return
-        old = self.states.get(who)
-        if old is not None and self._is_replay(old, msg.seq, self.cfg.timeouts.neighbour_s):
+        if self.freshness.check(who, msg.epoch, msg.seq, self._now(), time.time_ns()):
             self.counters.stale += 1
+            return
+        absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel, neighbour=True)
+        if absurd is not None:
+            # Counted, never a reason to stop: the other neighbours and the leader carry on.
+            self.refusals.count(absurd)
             return
         self.states[who] = Received(msg, self._now())
 
@@ -227,24 +252,40 @@ class AgentRuntime:
         msg = self._decode(key, payload, LeaderState)
         if msg is None:
             return
-        old = self.leader
-        if old is not None and self._is_replay(
-            old, msg.seq, self.cfg.timeouts.leader_extrapolate_s
-        ):
+        if self.freshness.check("leader", msg.epoch, msg.seq, self._now(), time.time_ns()):
             self.counters.stale += 1
             return
+        absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel)
+        if absurd is not None:
+            self.refusals.refuse("leader", absurd, self._now())
+            return
+        self.refusals.accept("leader")
         self.leader = Received(msg, self._now())
 
     def on_formation(self, key: str, payload: bytes) -> None:
         msg = self._decode(key, payload, Formation)
         if msg is None:
             return
+        if (msg.epoch, msg.version) == (self.formation_epoch, self.formation_version):
+            return  # the periodic republication of the template we hold
+        # A template never goes back: an older version, or one of an older leader session.
+        if self.freshness.check(
+            "leader formation", msg.epoch, msg.version, self._now(), time.time_ns()
+        ):
+            self.counters.stale += 1
+            return
         offset = msg.offsets.get(self.robot)
         if offset is None:
             return
+        absurd = self.envelope.check_offset(offset)
+        if absurd is not None:
+            self.refusals.refuse("formation", absurd, self._now())
+            return
+        self.refusals.accept("formation")
         self.offset = np.array(offset, dtype=np.float64)
         self.start_frame = msg.start
         self.formation_version = msg.version
+        self.formation_epoch = msg.epoch
 
     def on_alive(self, key: str, alive: bool) -> None:
         who = self.keys.last_chunk(key)
@@ -334,9 +375,21 @@ class AgentRuntime:
     def _update_estimate(self, now: float) -> str:
         """One consensus step (eqs. 3.35/3.36) to `now`; whom it heard: the mode to report."""
         assert self.xi is not None
-        neighbours = self._neighbour_inputs(now)
-        leader = self._leader_input(now)
         elapsed = now - self._xi_at
+        own_now = propagate(self.xi, self.xi_rate, elapsed, self.xi_accel)
+        own_rate = self.xi_rate + self.xi_accel * elapsed
+        leader = self._leader_input(now)
+        heard = self._neighbour_inputs(now)
+        # Bounded influence: a neighbour far from our own estimate pulls no harder than one
+        # at the bound, and weighs less the further it is off compared with the sources
+        # that agree best, so one faulty neighbour cannot drag the formation away.
+        sources = heard + ([leader] if leader is not None else [])
+        best = min((self.envelope.ratio(n, own_now) for n in sources), default=1.0)
+        neighbours = []
+        for n in heard:
+            if self.envelope.disagrees(n, own_now):
+                self.counters.neighbour_clipped += 1
+            neighbours.append(self.envelope.bounded(n, own_now, own_rate, best))
         self._xi_at = now
         result = consensus_step(
             self.xi,
@@ -353,6 +406,18 @@ class AgentRuntime:
         return "informed" if leader is not None else ("consensus" if neighbours else "alone")
 
     def tick(self, now: float) -> None:
+        try:
+            self._tick(now)
+        except (ArithmeticError, ValueError) as exc:
+            # Inputs are bounded by the envelope, so this is a bug or an input it missed:
+            # either way the robot stops, and the estimate restarts from its own pose.
+            self.xi = None
+            self.xi_rate = np.zeros(4)
+            self.xi_accel = np.zeros(4)
+            self._stop("fault", now, f"control arithmetic failed: {exc.__class__.__name__}")
+            self._publish(now)
+
+    def _tick(self, now: float) -> None:
         estimate = self.pose_filter.estimate(now)
         self.estimate = estimate
         if self.xi is None and estimate.usable and self.offset is not None:
@@ -377,12 +442,32 @@ class AgentRuntime:
             self._publish(now)
             return
         pose = estimate.pose()
+        resets = self.pose_filter.stats.resets
+        if resets != self._resets_seen:
+            # The filter jumped onto a pose far from the track: stand still until it has
+            # held for a while, rather than drive at once from a position just made up.
+            self._resets_seen = resets
+            self._pose_hold_until = now + self.cfg.envelope.pose_reset_hold_s
+        if now < self._pose_hold_until:
+            self._stop("pose-hold", now, "own pose jumped: waiting for it to hold still")
+            self._publish(now)
+            return
+        implausible = self.refusals.implausible(now)
+        if implausible is not None:
+            self._stop("implausible", now, implausible)
+            self._publish(now)
+            return
         if self.offset is None or self.xi is None:
             self._stop("no-formation", now, "no formation template from the leader yet")
             self._publish(now)
             return
         tgt = target(self.xi, self.xi_rate, self.xi_accel, self.offset)
         self.target = tgt.position
+        if not self.envelope.target_inside(float(tgt.position[0]), float(tgt.position[1])):
+            self.counters.geofence_stops += 1
+            self._stop("geofence", now, "target outside the arena")
+            self._publish(now)
+            return
         frame_age = math.inf if self._frame_at is None else now - self._frame_at
         if self.cfg.safety.enabled and frame_age > self.cfg.timeouts.pose_s:
             # Our own pose can arrive without the frames (a source that publishes only
@@ -442,6 +527,14 @@ class AgentRuntime:
             self.counters.safety_relaxed += first.relaxed or safe.relaxed
         else:
             v, w = accel_limited(v, w)
+        fenced = self.envelope.fence(float(pose[0]), float(pose[1]), float(pose[2]), v)
+        if fenced != v:
+            self.counters.geofence_stops += 1
+            v = fenced
+        if not finite_command(v, w):
+            self._stop("fault", now, "non-finite command")
+            self._publish(now)
+            return
         self.command = (v, w)
         self.mode = heard
         self.stop_reason = ""
@@ -461,6 +554,7 @@ class AgentRuntime:
             state = AgentState(
                 robot=self.robot,
                 seq=self.seq,
+                epoch=self.epoch,
                 stamp=wall_clock_at(now),
                 xi=tuple(float(x) for x in self.xi),  # type: ignore[arg-type]
                 xi_rate=tuple(float(x) for x in self.xi_rate),  # type: ignore[arg-type]
@@ -491,6 +585,9 @@ class AgentRuntime:
             "stale": self.counters.stale,
             "spoofed": self.counters.spoofed,
             "failovers": self.counters.failovers,
+            **{f"envelope_{r}": n for r, n in self.refusals.counts.items()},
+            "envelope_neighbour_clipped": self.counters.neighbour_clipped,
+            "geofence_stops": self.counters.geofence_stops,
             "stop_reason": self.stop_reason,
             "pose_status": est.status,
             "pose_std_mm": est.std_xy * 1e3 if math.isfinite(est.std_xy) else -1.0,

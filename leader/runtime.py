@@ -20,6 +20,7 @@ from leader.pace import Pace, PaceRule, blind_robots
 from leader.reference import Plan
 from swarm.bus import Bus, Subscription
 from swarm.config import LeaderSection, TimeoutsSection
+from swarm.freshness import new_epoch
 from swarm.geometry import wrap_angle
 from swarm.protocol import (
     Formation,
@@ -63,6 +64,7 @@ class LeaderRuntime:
         self.wait_for_robots = wait_for_robots
         self.t0: float | None = None
         self.seq = 0
+        self.epoch = new_epoch()
         self._next_formation = 0.0
         self._next_status = 0.0
         self.gate = GatherGate(plan.gather) if plan.gather is not None else None
@@ -75,7 +77,11 @@ class LeaderRuntime:
         self._assign_by: float | None = None
         if plan.gather is None or not plan.gather.assign:
             self._formation = Formation(
-                formation=plan.name, version=1, offsets=self.offsets, start=self._start_frame()
+                formation=plan.name,
+                version=1,
+                epoch=self.epoch,
+                offsets=self.offsets,
+                start=self._start_frame(),
             )
         self.positions: dict[str, tuple[float, float, float]] = {}  # x, y, receipt time
         # A static plan has nothing to pace; not reading 8 robots' poses at 120 Hz then
@@ -139,7 +145,11 @@ class LeaderRuntime:
         elif now < self._assign_by:
             return
         self._formation = Formation(
-            formation=self.plan.name, version=1, offsets=self.offsets, start=self._start_frame()
+            formation=self.plan.name,
+            version=1,
+            epoch=self.epoch,
+            offsets=self.offsets,
+            start=self._start_frame(),
         )
 
     def _start_frame(self) -> tuple[float, float, float, float]:
@@ -172,6 +182,7 @@ class LeaderRuntime:
         self.seq += 1
         msg = LeaderState(
             seq=self.seq,
+            epoch=self.epoch,
             stamp=wall_clock_at(now),
             formation=self.plan.name,
             xi=(xi[0], xi[1], wrap_angle(xi[2]), xi[3]),
