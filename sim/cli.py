@@ -118,9 +118,16 @@ def sim(
     partition: Annotated[
         list[str] | None, typer.Option(help="NAME@T1:T2: cut a robot off the bus.")
     ] = None,
+    freeze: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="NAME@T:SECONDS: block a robot's agent event loop for SECONDS, T seconds "
+            "after that agent started (its driver threads keep running)."
+        ),
+    ] = None,
 ) -> None:
     """Run a simulated swarm over Zenoh on 127.0.0.1 and write the run folder."""
-    from sim.faults import PoseFaultSpec
+    from sim.faults import Freeze, PoseFaultSpec
     from sim.options import SimOptions, parse_kill, parse_partition
     from sim.orchestrator import SimError, run_sim
     from sim.report import format_summary
@@ -130,6 +137,7 @@ def sim(
         pose_faults = PoseFaultSpec(frame_loss, period, length, extra_noise, latency)
         kills = [parse_kill(k) for k in kill or []]
         partitions = [parse_partition(p) for p in partition or []]
+        freezes = [Freeze.parse(f) for f in freeze or []]
     except ValueError as exc:
         typer.echo(f"sim: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -149,6 +157,7 @@ def sim(
         pose_faults=pose_faults,
         kills=kills,
         partitions=partitions,
+        freezes=freezes,
     )
 
     async def main(stop: asyncio.Event) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sim.faults import PoseFaultSpec
+from sim.faults import Freeze, PoseFaultSpec
 
 SERIAL_EMULATED = "serial-emulated"  # serial driver -> pty -> emulated OpenCR -> world
 
@@ -31,6 +31,7 @@ class SimOptions:
     pose_faults: PoseFaultSpec | None = None
     kills: list[tuple[str, float]] = field(default_factory=list)
     partitions: list[tuple[str, float, float]] = field(default_factory=list)
+    freezes: list[Freeze] = field(default_factory=list)
 
 
 def parse_kill(spec: str) -> tuple[str, float]:

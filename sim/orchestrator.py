@@ -33,6 +33,7 @@ from typing import Any
 import tomli_w
 
 from sim.errors import SimError
+from sim.faults import freeze_args
 from sim.metrics import aggregate_loops, build_trace, summarize
 from sim.options import SERIAL_EMULATED, SimOptions, fault_schedule, pose_fault_args
 from sim.plant import random_starts
@@ -100,7 +101,9 @@ class _Run:
             _write_config(self.cfg_path, self.data)
         self.cfg = parse_config(self.data, str(self.cfg_path))
         self.robots = self.cfg.robot_names
-        for name, *_ in [*opts.kills, *opts.partitions]:
+        for name in [k[0] for k in [*opts.kills, *opts.partitions]] + [
+            f.robot for f in opts.freezes
+        ]:
             if name not in self.robots and name != "leader":
                 raise SimError(
                     f"fault target {name!r} is neither a robot of {self.robots} nor 'leader'"
@@ -206,7 +209,15 @@ class _Run:
         self.children.append(Child("leader", leader_argv, self.logs))
         fault_flag = ["--fault-injection"] if opts.partitions else []
         for r in self.robots:
-            argv = swarm_cmd("agent", *common, "--robot", r, *fault_flag, *opts.agent_args)
+            argv = swarm_cmd(
+                "agent",
+                *common,
+                "--robot",
+                r,
+                *fault_flag,
+                *freeze_args(opts.freezes, r),
+                *opts.agent_args,
+            )
             child = Child(r, argv, self.logs, nice=CONTROL_NICE)
             self.children.append(child)
             self.agents.append(child)
