@@ -1,4 +1,7 @@
-"""`swarm sim` (a whole simulated swarm) and `swarm world` (the simulated world alone)."""
+"""`swarm sim` (a whole simulated swarm) and `swarm world` (the simulated world alone).
+
+`swarm record` lives in observe.cli (MCAP, or a run folder through sim.record).
+"""
 
 from __future__ import annotations
 
@@ -167,44 +170,6 @@ def sim(
     run_until_signal(main)
 
 
-def record(
-    config: Annotated[Path, typer.Option(help="The swarm file of the running swarm.")],
-    duration: Annotated[float, typer.Option(help="Seconds to record once all are alive.")],
-    out: Annotated[Path, typer.Option(help="Run folder to write.")] = Path("runs/recorded"),
-    bus: Annotated[str, typer.Option(help=BUS_HELP)] = DEFAULT_BUS,
-    steady_after: Annotated[
-        float | None, typer.Option(help="Start of the steady window (default: half).")
-    ] = None,
-    check: Annotated[bool, typer.Option(help="Validate the options and exit.")] = False,
-) -> None:
-    """Record a running simulated swarm (world + agents + leader) into a run folder."""
-    from sim.orchestrator import SimError, format_summary
-    from sim.record import record as run_record
-
-    try:
-        cfg = load_config(config)
-        profile = parse_bus(bus)
-    except (ConfigError, ValueError) as exc:
-        typer.echo(f"record: {exc}", err=True)
-        raise typer.Exit(2) from None
-    if duration <= 0:
-        typer.echo("record: --duration must be > 0", err=True)
-        raise typer.Exit(2)
-    if check:
-        typer.echo(f"record: {len(cfg.robot_names)} robots, {duration:g} s into {out}")
-        return
-
-    async def main(stop: asyncio.Event) -> None:
-        try:
-            metrics = await run_record(cfg, profile, duration, out, stop, steady_after)
-        except SimError as exc:
-            typer.echo(f"record: {exc}", err=True)
-            raise typer.Exit(1) from None
-        typer.echo(format_summary(metrics, out))
-
-    run_until_signal(main)
-
-
 bench_app = typer.Typer(help="Benchmarks that run the simulated swarm.", no_args_is_help=True)
 
 
@@ -233,5 +198,4 @@ def bench_formations(
 def register(app: typer.Typer) -> None:
     app.command("world")(world)
     app.command("sim")(sim)
-    app.command("record")(record)
     app.add_typer(bench_app, name="bench")

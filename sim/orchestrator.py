@@ -406,6 +406,12 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
         await _wait_for(lambda: _port_open(port) or not router.alive(), 20, "the Zenoh router")
         if not router.alive():
             raise SimError(f"router exited:\n{router.tail()}")
+        # run.mcap: every message of the run (observe's `swarm record`), stopped last; at the
+        # control loops' priority, as a recorder starved of CPU loses samples.
+        record_argv = ["--config", str(cfg_path), "--bus", bus_spec, "--out", str(out / "run.mcap")]
+        rec = Child("record", swarm_cmd("record", *record_argv), logs, nice=CONTROL_NICE, pipe=True)
+        children.append(rec)
+        await rec.first_line(STARTUP_TIMEOUT_S)  # it prints once it is subscribed
         bus = await open_bus(BusProfile.local(port))
         bus.watch_liveliness(keys.alive("*"), recorder.on_alive)
         bus.subscribe(keys.truth, recorder.on_truth)
