@@ -166,7 +166,7 @@ def iter_raw(
         try:
             reader = make_reader(f)
             messages: Iterator[Any] = reader.iter_messages(
-                start_time=start_ns, end_time=end_ns, log_time_order=False
+                starting_at=start_ns, ending_before=end_ns, log_time_order=False
             )
             for _, channel, message in messages:
                 role = channel.metadata.get(ROLE_KEY)

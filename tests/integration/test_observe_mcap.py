@@ -1,0 +1,173 @@
+"""run.mcap from `swarm sim`: complete, self-describing, plotted like the sim, replayed exactly.
+
+CI size: 4 robots for 20 s. The acceptance size (8 robots, 60 s, 120 Hz mocap) is
+bench/bench_recording.py, with its results in bench/results/recording.md.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+from conftest import free_port, port_open, wait_until
+from mcap.reader import make_reader
+from simrun import run_sim
+
+from observe.channels import RAW, ROLE_KEY
+from observe.plots import read_trace_csv
+from observe.recording import iter_raw
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+
+def numbered_gaps(path: Path) -> dict[str, tuple[int, int]]:
+    """Per key with frame/seq numbers: (received, published from first to last) if short."""
+    numbers: dict[str, list[int]] = defaultdict(list)
+    for event in iter_raw(path):
+        if event.payload is None:
+            continue
+        body = msgpack.unpackb(event.payload)
+        n = body.get("frame", body.get("seq"))
+        if isinstance(n, int) and (body["type"] != "pose" or n > 0):
+            numbers[event.key].append(n)
+    gaps = {}
+    for key, ns in numbers.items():
+        published = ns[-1] - ns[0] + 1
+        if len(ns) != published or len(set(ns)) != len(ns):
+            gaps[key] = (len(ns), published)
+    return gaps
+
+
+def raw_sequences(path: Path) -> dict[str, list[bytes]]:
+    seqs: dict[str, list[bytes]] = defaultdict(list)
+    for event in iter_raw(path):
+        if event.payload is not None:
+            seqs[event.key].append(event.payload)
+    return seqs
+
+
+def matched_errors(sim_trace: Path, plot_trace: Path) -> tuple[int, float]:
+    """Rows of the two traces at the same truth stamp, and the largest error difference.
+
+    The two count time from slightly different origins (the sim's poll after all were alive,
+    the recording's liveliness), so the offset is found as the one that pairs most rows.
+    """
+    a, b = read_trace_csv(sim_trace), read_trace_csv(plot_trace)
+    assert a.robots == b.robots
+    best: tuple[int, float] = (0, 0.0)
+    for j in range(len(b.t)):
+        shift = b.t[j] - a.t[0]
+        if abs(shift) > 2.0:
+            continue
+        k = np.searchsorted(b.t, a.t + shift)
+        k = np.clip(k, 0, len(b.t) - 1)
+        hits = int((np.abs(b.t[k] - (a.t + shift)) < 2e-4).sum())
+        if hits > best[0]:
+            best = (hits, shift)
+    hits, shift = best
+    k = np.clip(np.searchsorted(b.t, a.t + shift), 0, len(b.t) - 1)
+    same = np.abs(b.t[k] - (a.t + shift)) < 2e-4
+    diff = np.abs(a.errors[same] - b.errors[k[same]])
+    return hits, float(diff.max())
+
+
+def test_sim_recording_is_complete_plots_alike_and_replays(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    run_sim(out, "--robots", "4", "--duration", "20")
+    recording = out / "run.mcap"
+
+    with recording.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.channels, "no channels"
+    for channel in summary.channels.values():
+        assert channel.schema_id in summary.schemas, channel.topic
+        assert summary.schemas[channel.schema_id].data, channel.topic
+    raw_topics = {c.topic for c in summary.channels.values() if c.metadata[ROLE_KEY] == RAW}
+    assert {"swarm/default/poses/world", "swarm/default/sim/truth"} <= raw_topics
+    decoded = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    assert decoded["/tf"] == "foxglove.FrameTransforms"
+    assert decoded["/scene"] == "foxglove.SceneUpdate"
+    assert decoded["/robots/tb3_1/pose"] == "foxglove.PoseInFrame"
+    assert numbered_gaps(recording) == {}, "messages lost between the world and the recorder"
+
+    res = subprocess.run(
+        [sys.executable, "-m", "swarm", "plot", str(recording), "--out", str(tmp_path / "p")],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr
+    for name in ("paths.png", "errors.png", "timeline.png"):
+        assert (tmp_path / "p" / name).stat().st_size > 10_000
+    rows, worst = matched_errors(out / "trace.csv", tmp_path / "p" / "plot-trace.csv")
+    sim_rows = len(read_trace_csv(out / "trace.csv").t)
+    assert rows >= 0.95 * sim_rows
+    assert worst < 0.001
+
+    original = raw_sequences(recording)
+    port = free_port()
+    router = subprocess.Popen(
+        [sys.executable, "-m", "swarm", "router", "--listen", f"tcp/127.0.0.1:{port}"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        wait_until(lambda: port_open(port), 20, "the router")
+        for speed in ("1", "5"):
+            again = tmp_path / f"replayed-x{speed}.mcap"
+            recorder = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "swarm",
+                    "record",
+                    "--config",
+                    str(out / "swarm.toml"),
+                    "--bus",
+                    f"local:{port}",
+                    "--out",
+                    str(again),
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            assert recorder.stdout is not None
+            assert recorder.stdout.readline().startswith("recording"), recorder.stderr
+            res = subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "swarm",
+                    "replay",
+                    str(recording),
+                    "--bus",
+                    f"local:{port}",
+                    "--speed",
+                    speed,
+                ],
+                capture_output=True,
+                text=True,
+                timeout=240,
+                check=False,
+            )
+            assert res.returncode == 0, res.stderr
+            assert "replayed" in res.stdout and "[" not in res.stderr  # no progress bar off a TTY
+            recorder.send_signal(signal.SIGINT)
+            assert recorder.wait(60) == 0, recorder.stderr.read() if recorder.stderr else ""
+            replayed = raw_sequences(again)
+            assert set(replayed) == set(original), f"x{speed}"
+            for key, payloads in original.items():
+                assert len(replayed[key]) == len(payloads), f"x{speed} {key}"
+                assert replayed[key] == payloads, f"x{speed} {key}: order differs"
+    finally:
+        router.terminate()
+        router.wait(10)

@@ -1,0 +1,205 @@
+"""`swarm view` in headless Chromium: robots where the world has them, badges, bus loss."""
+
+from __future__ import annotations
+
+import bisect
+import math
+import os
+import shutil
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import free_port, port_open, wait_until
+from observe_helpers import (
+    BusListener,
+    find_processes,
+    first_line,
+    process_running,
+    sim_bus_port,
+)
+
+from swarm.protocol import Truth, decode
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+CHROMIUM = "/usr/bin/chromium"
+playwright_api = pytest.importorskip("playwright.sync_api")
+if not Path(CHROMIUM).exists():
+    pytest.skip(
+        "Debian's chromium is not installed (apt-get install chromium)", allow_module_level=True
+    )
+
+KILL_AT_S = 15.0
+ROBOTS_JS = "() => Object.values(window.swarmView.robots).filter(r => r.x !== null).length"
+
+
+def swarm(*args: str) -> list[str]:
+    return [sys.executable, "-m", "swarm", *args]
+
+
+def start_view(config: Path, port: int) -> tuple[subprocess.Popen[str], str]:
+    proc = subprocess.Popen(
+        swarm("view", "--config", str(config), "--bus", f"local:{port}", "--port", "0"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    url = first_line(proc, "view ").split(" ", 1)[1]
+    return proc, url
+
+
+def start_router(port: int) -> subprocess.Popen[bytes]:
+    proc = subprocess.Popen(
+        swarm("router", "--listen", f"tcp/127.0.0.1:{port}"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    wait_until(lambda: port_open(port), 20, "the router to listen")
+    return proc
+
+
+def stop(proc: subprocess.Popen[Any]) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def page_robots(page: Any) -> dict[str, dict[str, Any]]:
+    robots: dict[str, dict[str, Any]] = page.evaluate("() => window.swarmView.robots")
+    return robots
+
+
+def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    sim = subprocess.Popen(
+        swarm(
+            "sim",
+            "--robots",
+            "4",
+            "--formation",
+            "f4-rotating-circle",
+            "--duration",
+            "30",
+            "--out",
+            str(run),
+            "--no-live",
+            "--kill",
+            f"tb3_2@{KILL_AT_S}",
+        ),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    procs: list[subprocess.Popen[Any]] = []
+    truth: list[tuple[float, dict[str, tuple[float, float, float]]]] = []
+    lock = threading.Lock()
+
+    def on_truth(key: str, payload: bytes) -> None:
+        m = decode(payload, Truth)
+        with lock:
+            truth.append((m.stamp, {k: tuple(v) for k, v in m.poses.items()}))  # type: ignore[misc]
+
+    listener = None
+    try:
+        wait_until(lambda: sim_bus_port(run) is not None or sim.poll() is not None, 60, "the sim")
+        port = sim_bus_port(run)
+        assert port is not None, sim.stderr.read() if sim.stderr else ""
+        listener = BusListener(port, "swarm/default/sim/truth", on_truth)
+        view, url = start_view(run / "swarm.toml", port)
+        procs.append(view)
+        with playwright_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(url)
+            page.wait_for_function(f"({ROBOTS_JS})() === 4", timeout=60_000)
+
+            # Positions: each robot where the world's truth had it at that pose's stamp.
+            first = page_robots(page)
+            page.wait_for_function(
+                """(first) => Object.values(window.swarmView.robots).some(r =>
+                    Math.hypot(r.x - first[r.name].x, r.y - first[r.name].y) > 0.05)""",
+                arg=first,
+                timeout=60_000,
+            )
+            later = page_robots(page)
+            with lock:
+                stamps = [s for s, _ in truth]
+                samples = list(truth)
+            for name, r in later.items():
+                k = bisect.bisect_left(stamps, r["pose_stamp"])
+                near = min(
+                    (samples[i] for i in (k - 1, k) if 0 <= i < len(samples)),
+                    key=lambda s: abs(s[0] - r["pose_stamp"]),
+                )
+                assert abs(near[0] - r["pose_stamp"]) < 0.02
+                x, y, _ = near[1][name]
+                assert math.hypot(r["x"] - x, r["y"] - y) < 0.02, (name, r, near)
+
+            # The sim SIGKILLs tb3_2's agent: its badge turns within a second of its death.
+            [agent] = find_processes(str(run / "swarm.toml"), "agent", "tb3_2")
+            wait_until(lambda: not process_running(agent), 60, "the sim to kill tb3_2's agent")
+            page.wait_for_function(
+                "() => document.querySelector('[data-robot=\"tb3_2\"]').dataset.alive === 'false'",
+                timeout=1000,
+            )
+            alive = page.evaluate(
+                "() => [...document.querySelectorAll('.badge')].map(b => b.dataset.alive)"
+            )
+            assert alive.count("true") == 3, alive
+            fps_frames = page.evaluate("() => window.swarmView.frames")
+            page.wait_for_timeout(2000)
+            drawn = page.evaluate("() => window.swarmView.frames") - fps_frames
+            assert drawn >= 20, f"{drawn} frames drawn in 2 s"
+            shot = os.environ.get("OBSERVE_SCREENSHOT")
+            page.screenshot(path=shot or str(tmp_path / "view.png"))
+
+            # Run ends; the recording is replayed on a bus that then goes away and comes back.
+            assert sim.wait(180) == 0, sim.stderr.read() if sim.stderr else ""
+            assert (run / "run.mcap").stat().st_size > 10_000
+            listener.close()
+            listener = None
+            stop(view)
+            bus_port = free_port()
+            router = start_router(bus_port)
+            procs.append(router)
+            view2, url2 = start_view(run / "swarm.toml", bus_port)
+            procs.append(view2)
+            page2 = browser.new_page()
+            page2.goto(url2)
+            replay = subprocess.Popen(
+                swarm("replay", str(run / "run.mcap"), "--bus", f"local:{bus_port}"),
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            procs.append(replay)
+            page2.wait_for_function(f"({ROBOTS_JS})() >= 3", timeout=60_000)
+            stop(router)
+            stop(replay)
+            page2.wait_for_function("() => window.swarmView.busAge > 1.0", timeout=20_000)
+            assert page2.evaluate("() => window.swarmView.connected")
+            before = page2.evaluate("() => window.swarmView.snapshots")
+            router = start_router(bus_port)
+            procs.append(router)
+            replay = subprocess.Popen(
+                swarm("replay", str(run / "run.mcap"), "--bus", f"local:{bus_port}"),
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            procs.append(replay)
+            page2.wait_for_function("() => window.swarmView.busAge < 0.5", timeout=30_000)
+            assert page2.evaluate("() => window.swarmView.snapshots") > before
+            browser.close()
+    finally:
+        if listener is not None:
+            listener.close()
+        for p in reversed(procs):
+            stop(p)
+        stop(sim)
+    assert shutil.which("chromium") or Path(CHROMIUM).exists()
