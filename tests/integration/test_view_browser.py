@@ -32,7 +32,7 @@ if not Path(CHROMIUM).exists():
         "Debian's chromium is not installed (apt-get install chromium)", allow_module_level=True
     )
 
-KILL_AT_S = 15.0
+KILL_AT_S = 20.0
 ROBOTS_JS = "() => Object.values(window.swarmView.robots).filter(r => r.x !== null).length"
 
 
@@ -112,6 +112,9 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
         port = sim_bus_port(run)
         assert port is not None, sim.stderr.read() if sim.stderr else ""
         listener = BusListener(port, "swarm/default/sim/truth", on_truth)
+        agent_of = lambda: find_processes(str(run / "swarm.toml"), "agent", "tb3_2")  # noqa: E731
+        wait_until(lambda: bool(agent_of()), 60, "tb3_2's agent to start")
+        [agent] = agent_of()
         view, url = start_view(run / "swarm.toml", port)
         procs.append(view)
         with playwright_api.sync_playwright() as pw:
@@ -143,7 +146,6 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
                 assert math.hypot(r["x"] - x, r["y"] - y) < 0.02, (name, r, near)
 
             # The sim SIGKILLs tb3_2's agent: its badge turns within a second of its death.
-            [agent] = find_processes(str(run / "swarm.toml"), "agent", "tb3_2")
             wait_until(lambda: not process_running(agent), 60, "the sim to kill tb3_2's agent")
             page.wait_for_function(
                 "() => document.querySelector('[data-robot=\"tb3_2\"]').dataset.alive === 'false'",
