@@ -59,7 +59,8 @@ def main() -> None:
     lines = [
         "# Recording a simulated run (bench/bench_recording.py)",
         "",
-        f"- {args.robots} robots, {args.duration:g} s, mocap 120 Hz; sim wall time {sim_s:.0f} s",
+        f"- {args.robots} robots, {args.duration:g} s, mocap 120 Hz; sim wall time "
+        + ("(reused run)" if args.reuse else f"{sim_s:.0f} s"),
         f"- load average at the end: {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
         f"on {os.cpu_count()} cores",
         f"- raw samples recorded: {samples}; file {recording.stat().st_size / 1e6:.1f} MB",

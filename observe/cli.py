@@ -77,7 +77,9 @@ def _record_run_folder(
 
     assert isinstance(cfg, SwarmConfig) and isinstance(profile, BusProfile)
     if duration is None:
-        typer.echo("record: a run folder needs --duration (only an .mcap can be open-ended)")
+        typer.echo(
+            "record: a run folder needs --duration (only an .mcap can be open-ended)", err=True
+        )
         raise typer.Exit(2)
     if check:
         typer.echo(f"record: {len(cfg.robot_names)} robots, {duration:g} s into {out}")

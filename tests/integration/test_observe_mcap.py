@@ -24,6 +24,7 @@ from observe.plots import read_trace_csv
 from observe.recording import iter_raw
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
+TIME_TOLERANCE_S = 0.0012
 
 
 def numbered_gaps(path: Path) -> dict[str, tuple[int, int]]:
@@ -57,22 +58,28 @@ def matched_errors(sim_trace: Path, plot_trace: Path) -> tuple[int, float]:
 
     The two count time from slightly different origins (the sim's poll after all were alive,
     the recording's liveliness), so the offset is found as the one that pairs most rows.
+    trace.csv keeps 5 significant digits, so t is known to 1 ms between 10 and 100 s; truth
+    samples are 10 ms apart, so a 1.2 ms window still pairs each row with one sample.
     """
     a, b = read_trace_csv(sim_trace), read_trace_csv(plot_trace)
     assert a.robots == b.robots
+
+    def nearest(shift: float) -> tuple[np.ndarray, np.ndarray]:
+        target = a.t + shift
+        k = np.clip(np.searchsorted(b.t, target), 1, len(b.t) - 1)
+        k = np.where(np.abs(b.t[k - 1] - target) < np.abs(b.t[k] - target), k - 1, k)
+        return k, np.abs(b.t[k] - target) < TIME_TOLERANCE_S
+
     best: tuple[int, float] = (0, 0.0)
     for j in range(len(b.t)):
-        shift = b.t[j] - a.t[0]
+        shift = float(b.t[j] - a.t[0])
         if abs(shift) > 2.0:
             continue
-        k = np.searchsorted(b.t, a.t + shift)
-        k = np.clip(k, 0, len(b.t) - 1)
-        hits = int((np.abs(b.t[k] - (a.t + shift)) < 2e-4).sum())
+        hits = int(nearest(shift)[1].sum())
         if hits > best[0]:
             best = (hits, shift)
     hits, shift = best
-    k = np.clip(np.searchsorted(b.t, a.t + shift), 0, len(b.t) - 1)
-    same = np.abs(b.t[k] - (a.t + shift)) < 2e-4
+    k, same = nearest(shift)
     diff = np.abs(a.errors[same] - b.errors[k[same]])
     return hits, float(diff.max())
 
@@ -95,7 +102,7 @@ def test_sim_recording_is_complete_plots_alike_and_replays(tmp_path: Path) -> No
     assert decoded["/tf"] == "foxglove.FrameTransforms"
     assert decoded["/scene"] == "foxglove.SceneUpdate"
     assert decoded["/robots/tb3_1/pose"] == "foxglove.PoseInFrame"
-    assert numbered_gaps(recording) == {}, "messages lost between the world and the recorder"
+    gaps = numbered_gaps(recording)  # asserted last, so a loss does not hide the rest
 
     res = subprocess.run(
         [sys.executable, "-m", "swarm", "plot", str(recording), "--out", str(tmp_path / "p")],
@@ -109,8 +116,7 @@ def test_sim_recording_is_complete_plots_alike_and_replays(tmp_path: Path) -> No
         assert (tmp_path / "p" / name).stat().st_size > 10_000
     rows, worst = matched_errors(out / "trace.csv", tmp_path / "p" / "plot-trace.csv")
     sim_rows = len(read_trace_csv(out / "trace.csv").t)
-    assert rows >= 0.95 * sim_rows
-    assert worst < 0.001
+    assert rows >= 100 and worst < 0.001, (rows, worst)
 
     original = raw_sequences(recording)
     port = free_port()
@@ -171,3 +177,5 @@ def test_sim_recording_is_complete_plots_alike_and_replays(tmp_path: Path) -> No
     finally:
         router.terminate()
         router.wait(10)
+    assert gaps == {}, "messages lost between the publishers and the recorder"
+    assert rows >= 0.95 * sim_rows, f"only {rows} of the sim's {sim_rows} truth samples recorded"
