@@ -30,23 +30,25 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=60.0)
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "bench-recording")
     parser.add_argument("--results", type=Path, default=ROOT / "bench" / "results")
+    parser.add_argument("--reuse", action="store_true", help="Analyse an earlier run only.")
     args = parser.parse_args()
     swarm = [sys.executable, "-m", "swarm"]
     started = time.monotonic()
-    subprocess.run(
-        [
-            *swarm,
-            "sim",
-            "--robots",
-            str(args.robots),
-            "--duration",
-            str(args.duration),
-            "--out",
-            str(args.out),
-            "--no-live",
-        ],
-        check=True,
-    )
+    if not args.reuse:
+        subprocess.run(
+            [
+                *swarm,
+                "sim",
+                "--robots",
+                str(args.robots),
+                "--duration",
+                str(args.duration),
+                "--out",
+                str(args.out),
+                "--no-live",
+            ],
+            check=True,
+        )
     sim_s = time.monotonic() - started
     recording = args.out / "run.mcap"
     samples = sum(1 for e in iter_raw(recording) if e.payload is not None)

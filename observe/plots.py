@@ -20,13 +20,18 @@ from sim.metrics import Trace, summarize
 from sim.rundir import COLUMNS_PER_ROBOT, write_figures, write_trace
 
 MODE_COLOURS = {
-    "tracking": "#4caf50",
-    "holding": "#8bc34a",
+    "informed": "#1e88e5",
+    "consensus": "#43a047",
+    "alone": "#fb8c00",
     "stopped": "#e53935",
-    "no-pose": "#ff9800",
-    "no-frames": "#ffb74d",
 }
-OTHER_MODE_COLOUR = "#90a4ae"
+OTHER_MODE_COLOURS = ("#8e24aa", "#00acc1", "#c0ca33", "#6d4c41", "#90a4ae")
+
+
+def mode_colour(mode: str) -> str:
+    if mode in MODE_COLOURS:
+        return MODE_COLOURS[mode]
+    return OTHER_MODE_COLOURS[sum(mode.encode()) % len(OTHER_MODE_COLOURS)]
 
 
 @dataclass(frozen=True)
@@ -59,6 +64,18 @@ def read_trace_csv(path: Path) -> Trace:
     )
 
 
+def mode_spans(samples: list[tuple[float, str]]) -> list[tuple[float, float, str]]:
+    """(start, end, mode) runs of one mode, from per-message (stamp, mode) samples."""
+    spans: list[tuple[float, float, str]] = []
+    for k, (stamp, mode) in enumerate(samples):
+        end = samples[k + 1][0] if k + 1 < len(samples) else stamp
+        if spans and spans[-1][2] == mode:
+            spans[-1] = (spans[-1][0], end, mode)
+        else:
+            spans.append((stamp, end, mode))
+    return spans
+
+
 def write_timeline(path: Path, run: RunData, t0: float) -> Path | None:
     """Each robot's mode over time (coloured bars), when it was not alive, and stop reasons."""
     try:
@@ -70,7 +87,7 @@ def write_timeline(path: Path, run: RunData, t0: float) -> Path | None:
     except ImportError:
         return None
     robots = run.robots
-    fig, ax = plt.subplots(figsize=(9, 0.5 + 0.45 * max(len(robots), 1)))
+    fig, ax = plt.subplots(figsize=(10, 1.2 + 0.6 * max(len(robots), 1)))
     t_last = max(
         [s[-1][0] for s in run.modes.values() if s]
         + [s[-1][0] for s in run.statuses.values() if s]
@@ -78,11 +95,9 @@ def write_timeline(path: Path, run: RunData, t0: float) -> Path | None:
     )
     seen: set[str] = set()
     for row, robot in enumerate(robots):
-        spans = run.modes.get(robot, [])
-        for k, (stamp, mode) in enumerate(spans):
-            end = spans[k + 1][0] if k + 1 < len(spans) else stamp
-            colour = MODE_COLOURS.get(mode, OTHER_MODE_COLOUR)
-            ax.broken_barh([(stamp - t0, max(end - stamp, 1e-3))], (row - 0.35, 0.7), color=colour)
+        for start, end, mode in mode_spans(run.modes.get(robot, [])):
+            colour = mode_colour(mode)
+            ax.broken_barh([(start - t0, max(end - start, 1e-3))], (row - 0.35, 0.7), color=colour)
             seen.add(mode)
         down = None
         for at, alive in run.alive.get(robot, []):
@@ -94,23 +109,24 @@ def write_timeline(path: Path, run: RunData, t0: float) -> Path | None:
         if down is not None:
             ax.broken_barh([(down - t0, t_last - down)], (row - 0.45, 0.9), color="k", alpha=0.25)
         last_reason = ""
+        shown = 0
         for stamp, fields in run.statuses.get(robot, []):
             reason = str(fields.get("stop_reason", ""))
             if reason and reason != last_reason:
+                ax.plot([stamp - t0], [row], "v", color="k", ms=4)
                 ax.annotate(
-                    reason,
-                    (stamp - t0, row + 0.38),
-                    fontsize=7,
-                    rotation=20,
+                    reason[:40],
+                    (stamp - t0, row + 0.12 + 0.18 * (shown % 2)),
+                    fontsize=6,
                     va="bottom",
                 )
-                ax.plot([stamp - t0], [row], "v", color="k", ms=4)
+                shown += 1
             last_reason = reason
     ax.set_yticks(range(len(robots)), robots)
     ax.set_ylim(-0.7, len(robots) - 0.3 + 0.5)
     ax.set_xlabel("t [s]")
     ax.set_title("mode per robot (agent state); grey: not alive; ▼ stop reason", fontsize=9)
-    handles = [Patch(color=MODE_COLOURS.get(m, OTHER_MODE_COLOUR), label=m) for m in sorted(seen)]
+    handles = [Patch(color=mode_colour(m), label=m) for m in sorted(seen)]
     handles.append(Patch(color="k", alpha=0.25, label="not alive"))
     ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     ax.grid(axis="x", alpha=0.3)

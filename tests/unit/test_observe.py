@@ -136,3 +136,10 @@ def test_progress_line_and_quiet_off_a_terminal() -> None:
     loud.update(10.0)
     loud.close()
     assert "100%" in stream.getvalue()
+
+
+def test_mode_spans_merge_repeats() -> None:
+    from observe.plots import mode_spans
+
+    samples = [(0.0, "a"), (1.0, "a"), (2.0, "b"), (3.0, "a"), (4.0, "a")]
+    assert mode_spans(samples) == [(0.0, 2.0, "a"), (2.0, 3.0, "b"), (3.0, 4.0, "a")]
