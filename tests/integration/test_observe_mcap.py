@@ -71,17 +71,18 @@ def matched_errors(sim_trace: Path, plot_trace: Path) -> tuple[int, float]:
         return k, np.abs(b.t[k] - target) < TIME_TOLERANCE_S
 
     best: tuple[int, float] = (0, 0.0)
-    for j in range(len(b.t)):
-        shift = float(b.t[j] - a.t[0])
-        if abs(shift) > 2.0:
-            continue
-        hits = int(nearest(shift)[1].sum())
-        if hits > best[0]:
-            best = (hits, shift)
+    # Candidate offsets pair a few rows of the sim's trace with nearby recorded samples;
+    # several, as any one of them may be a sample the recording lacks.
+    for pivot in a.t[:: max(len(a.t) // 7, 1)]:
+        for j in np.flatnonzero(np.abs(b.t - pivot) <= 2.0):
+            shift = float(b.t[j] - pivot)
+            hits = int(nearest(shift)[1].sum())
+            if hits > best[0]:
+                best = (hits, shift)
     hits, shift = best
     k, same = nearest(shift)
     diff = np.abs(a.errors[same] - b.errors[k[same]])
-    return hits, float(diff.max())
+    return hits, float(diff.max()) if hits else float("nan")
 
 
 def test_sim_recording_is_complete_plots_alike_and_replays(tmp_path: Path) -> None:
