@@ -146,6 +146,7 @@ class _Run:
         )
         if not router.alive():
             raise SimError(f"router exited:\n{router.tail()}")
+        await self._start_recording()
         self.bus = await open_bus(BusProfile.local(self.port))
         self.recorder.attach(self.bus)
         if self.opts.driver == SERIAL_EMULATED:
@@ -160,6 +161,22 @@ class _Run:
             return members <= self.recorder.alive
 
         await wait_for(ready, STARTUP_TIMEOUT_S, f"all of {sorted(members)} to be alive")
+
+    async def _start_recording(self) -> None:
+        """run.mcap: every message of the run (`swarm record`), stopped last, at the control
+        loops' priority, as a recorder starved of CPU loses samples."""
+        argv = swarm_cmd(
+            "record",
+            "--config",
+            str(self.cfg_path),
+            "--bus",
+            self.bus_spec,
+            "--out",
+            str(self.out / "run.mcap"),
+        )
+        rec = Child("record", argv, self.logs, nice=CONTROL_NICE, pipe=True)
+        self.children.append(rec)
+        await rec.first_line(STARTUP_TIMEOUT_S)  # it prints once it is subscribed
 
     def _start_swarm(self) -> set[str]:
         """World, bridge, leader and agents; the names that must then be alive."""

@@ -40,7 +40,16 @@ MAY_IMPORT: dict[str, tuple[str, ...]] = {
         "mocap_bridge",
     ),  # its NatNet encoder; agent and leader run as processes
     "doctor": ("swarm",),  # back ends' checks come through entry points
-    "nav": ("swarm",),  # maps and planners, for the sim's obstacles and the agents' paths
+    "nav": ("swarm",),
+    # recording, replay, plots and the live view: the sim's pure trace and figure code
+    "observe": (
+        "swarm",
+        "sim.metrics",
+        "sim.rundir",
+        "sim.record",
+        "sim.errors",
+        "sim.report",
+    ),  # maps and planners, for the sim's obstacles and the agents' paths
 }
 
 # Pure modules (with their submodules): no zenoh, no asyncio, even through what they import.
