@@ -14,6 +14,7 @@ from pathlib import Path
 
 from leader import shapes
 from leader.formation_file import MODES, FormationError, build_plan, load_formation_file
+from leader.gather import GatherRule
 from leader.motions import Orbit, Segment, StepClock
 from leader.motions import Sequence as MotionSequence
 from leader.reference import Plan, Rotation, StaticPose
@@ -41,14 +42,32 @@ def shipped_names() -> list[str]:
     return list(shipped_files())
 
 
+# The built-ins' ring: the report's 0.5 m, widened for swarms too large to fit on it.
+BUILTIN_RADIUS_M = 0.5
+
+
 def _builtin(spec: str, robots: Sequence[str], mode: str) -> Plan:
-    offsets = shapes.circle(robots, 0.5)
+    radius = shapes.ring_radius(len(robots), BUILTIN_RADIUS_M)
+    offsets = shapes.circle(robots, radius)
+    notes: tuple[str, ...] = ()
+    if radius > BUILTIN_RADIUS_M:
+        notes = (
+            f"{spec}: radius {radius:.3f} m so that {len(robots)} robots keep "
+            f"{shapes.SAFE_SPACING_M:.2f} m apart",
+        )
+    # From random starts, robots take the nearest slots (no paths through the ring) and the
+    # leader holds the reference until they are in them.
+    gather = GatherRule()
+    separation = shapes.min_separation(offsets)
     if spec == "circle":
         return Plan(
             name="circle",
             reference=StaticPose("circle", (0.0, 0.0, 0.0, 1.0)),
             offsets=offsets,
             mode=mode,
+            notes=notes,
+            gather=gather,
+            min_separation_m=separation,
         )
     # The report's formation four (pi/5 rad every 3 s about (0, -0.5)), for ever.
     start = (0.0, -0.5, 0.0, 1.0)
@@ -62,13 +81,18 @@ def _builtin(spec: str, robots: Sequence[str], mode: str) -> Plan:
             reference=reference,
             offsets=offsets,
             mode=mode,
-            notes=("rotating-circle: step mode, pi/5 every 3 s",),
+            notes=(*notes, "rotating-circle: step mode, pi/5 every 3 s"),
+            gather=gather,
+            min_separation_m=separation,
         )
     return Plan(
         name="rotating-circle",
         reference=Rotation("rotating-circle", (0.0, -0.5), _ROTATING_RATE),
         offsets=offsets,
         mode=mode,
+        notes=notes,
+        gather=gather,
+        min_separation_m=separation,
     )
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import json
+import math
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -13,6 +14,7 @@ import typer
 
 from leader.catalog import FormationError, builtin_names, resolve, shipped_files
 from leader.reference import Plan
+from leader.shapes import SAFE_SPACING_M
 from swarm.bus._plaintext import require_secure
 from swarm.config import ConfigError, SwarmConfig, default_config, load_config
 from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
@@ -46,6 +48,8 @@ def describe(plan: Plan) -> dict[str, object]:
         ],
         "description": plan.description,
         "gather": None if plan.gather is None else dataclasses.asdict(plan.gather),
+        "min_separation_m": plan.min_separation_m if math.isfinite(plan.min_separation_m) else None,
+        "safe_spacing_m": SAFE_SPACING_M,
     }
 
 

@@ -12,6 +12,7 @@ and `leader.feasibility`; `leader.catalog.resolve` builds plans.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -101,3 +102,5 @@ class Plan:
     description: str = ""
     # Hold xi_d(0) until the robots are in their slots (leader.gather); None: start at once.
     gather: GatherRule | None = None
+    # The closest two targets come over the whole plan (inf for one robot).
+    min_separation_m: float = math.inf

@@ -17,11 +17,18 @@ Pure functions; a bad argument raises ValueError naming it.
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
+from swarm.geometry import BURGER
+
 Offsets = dict[str, tuple[float, float]]
+
+# Two Burger footprints side by side and a little air: the least distance two targets of a
+# plan may come to, so that the robots holding them never touch.
+SAFE_SPACING_M = 2 * BURGER.robot_radius_m + 0.04
 
 
 def _clean(v: float) -> float:
@@ -47,6 +54,20 @@ def circle(robots: Sequence[str], radius: float, phase: float = 0.0) -> Offsets:
         )
         for k, name in enumerate(robots)
     }
+
+
+def too_close(separation_m: float, spacing: float = SAFE_SPACING_M) -> bool:
+    """Whether two targets this far apart are closer than two robots may stand (with a
+    rounding allowance: a ring sized by `ring_radius` is exactly at the spacing)."""
+    return separation_m < spacing - 1e-9
+
+
+def ring_radius(n: int, least: float, spacing: float = SAFE_SPACING_M) -> float:
+    """The radius of a ring of n robots: at least `least`, and large enough that neighbours
+    on it keep `spacing` between them (the chord 2 r sin(pi / n))."""
+    if n < 2:
+        return least
+    return max(least, spacing / (2 * math.sin(math.pi / n)))
 
 
 def line(
@@ -80,5 +101,9 @@ def explicit(robots: Sequence[str], points: Sequence[tuple[float, float]]) -> Of
 
 def min_separation(offsets: Offsets) -> float:
     """Smallest distance between two template points (inf for a single robot)."""
-    pts = list(offsets.values())
-    return min((math.dist(a, b) for a, b in itertools.combinations(pts, 2)), default=math.inf)
+    pts = np.array(list(offsets.values()), dtype=np.float64).reshape(-1, 2)
+    if len(pts) < 2:
+        return math.inf
+    d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    return float(d.min())

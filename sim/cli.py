@@ -109,6 +109,10 @@ def sim(
         str, typer.Option(help="--mocap natnet: the bitstream version the world streams.")
     ] = "3.0",
     live: Annotated[bool, typer.Option(help="Print a live status line.")] = True,
+    allow_close_targets: Annotated[
+        bool,
+        typer.Option(help="Run a plan whose targets come closer than two robots may stand."),
+    ] = False,
     frame_loss: Annotated[float, typer.Option(help="Fraction of mocap frames lost.")] = 0.0,
     blackout: Annotated[
         str | None, typer.Option(help="Mocap blackouts PERIOD:LENGTH in seconds, e.g. 10:1.")
@@ -161,6 +165,7 @@ def sim(
         kills=kills,
         partitions=partitions,
         freezes=freezes,
+        allow_close_targets=allow_close_targets,
     )
 
     async def main(stop: asyncio.Event) -> None:

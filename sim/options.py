@@ -27,6 +27,7 @@ class SimOptions:
     world_args: list[str] = field(default_factory=list)
     agent_args: list[str] = field(default_factory=list)
     live: bool = True
+    allow_close_targets: bool = False
     figures: bool = True
     pose_faults: PoseFaultSpec | None = None
     kills: list[tuple[str, float]] = field(default_factory=list)

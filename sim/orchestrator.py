@@ -96,6 +96,7 @@ class _Run:
         self.cfg_path = self.out / "swarm.toml"
         _write_config(self.cfg_path, self.data)
         self.plan = describe_formation(self.cfg_path, opts.formation, opts.leader_args)
+        _refuse_close_targets(self.plan, opts.allow_close_targets)
         if self.plan.get("graph"):
             self.data["graph"] = self.plan["graph"]
             _write_config(self.cfg_path, self.data)
@@ -398,6 +399,21 @@ class _Run:
             robot_radius_m=self.cfg.limits.robot_radius_m,
         )
         return metrics
+
+
+def _refuse_close_targets(plan: dict[str, Any], allowed: bool) -> None:
+    """Robots sent to targets closer than two footprints collide or hold each other off."""
+    sep, need = plan.get("min_separation_m"), plan.get("safe_spacing_m")
+    if sep is None or need is None or sep >= need - 1e-9:
+        return
+    text = (
+        f"formation {plan.get('formation')}: two targets come within {sep:.3f} m, and two "
+        f"robots need {need:.2f} m"
+    )
+    if allowed:
+        print(f"{text} (going on: --allow-close-targets)", flush=True)
+        return
+    raise SimError(f"{text}: use a larger formation or fewer robots, or --allow-close-targets")
 
 
 def _effective_config(opts: SimOptions) -> dict[str, Any]:

@@ -50,8 +50,7 @@ from leader.motions import Sequence as MotionSequence
 from leader.reference import Plan, SegmentSpan, Vec4
 from swarm import graph as graphs
 
-# Two Burger footprints (2 x 0.105 m) and a little air.
-MIN_SAFE_SEPARATION_M = 0.25
+MIN_SAFE_SEPARATION_M = shapes.SAFE_SPACING_M
 
 
 def _template(spec: FormationFile, robots: Sequence[str]) -> shapes.Offsets:
@@ -319,7 +318,7 @@ def build_plan(spec: FormationFile, robots: Sequence[str], mode: str | None = No
     duration = timing.reference.duration_s
     assert duration is not None
     after = timing.after
-    if after.min_separation_m < MIN_SAFE_SEPARATION_M:
+    if shapes.too_close(after.min_separation_m):
         notes.append(
             f"{name}: WARNING: two targets come within {after.min_separation_m:.3f} m "
             f"(two robots need {MIN_SAFE_SEPARATION_M} m)"
@@ -341,6 +340,7 @@ def build_plan(spec: FormationFile, robots: Sequence[str], mode: str | None = No
         segments=tuple(timing.spans),
         description=spec.description,
         gather=spec.gather.rule() if spec.gather is not None else None,
+        min_separation_m=after.min_separation_m,
     )
 
 

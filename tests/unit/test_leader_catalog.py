@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from leader import shapes
 from leader.catalog import FormationError, builtin_names, resolve, shipped_names
 from leader.cli import describe
 from leader.feasibility import Limits, peaks
@@ -316,3 +317,14 @@ informed = [1]
     seed = plan.graph["random"]["seed"]  # type: ignore[index]
     if seed != 0:
         assert any("using seed" in n for n in plan.notes)
+
+
+@pytest.mark.parametrize("spec", ["circle", "rotating-circle"])
+def test_the_built_in_ring_grows_with_the_swarm_and_assigns_slots(spec: str) -> None:
+    small = resolve(spec, [f"tb3_{i}" for i in range(1, 5)])
+    assert small.offsets["tb3_1"] == pytest.approx((0.5, 0.0))  # the report's radius
+    big = resolve(spec, [f"tb3_{i}" for i in range(1, 33)])
+    radius = math.hypot(*big.offsets["tb3_1"])
+    assert radius > 1.2 and any("radius" in n for n in big.notes)
+    assert not shapes.too_close(big.min_separation_m)
+    assert big.gather is not None and big.gather.assign

@@ -71,3 +71,21 @@ def test_explicit_offsets_and_errors() -> None:
     with pytest.raises(ValueError, match="at least one robot"):
         shapes.circle([], 1.0)
     assert shapes.min_separation({"a": (0.0, 0.0)}) == math.inf
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 8, 16, 32, 100])
+def test_a_ring_sized_for_n_keeps_neighbours_the_safe_spacing_apart(n: int) -> None:
+    names = [f"r{i}" for i in range(n)]
+    radius = shapes.ring_radius(n, 0.5)
+    assert radius >= 0.5
+    ring = shapes.circle(names, radius)
+    assert not shapes.too_close(shapes.min_separation(ring))
+    # and no larger than it must be: the least radius that keeps the spacing, or 0.5
+    if radius > 0.5:
+        assert shapes.too_close(shapes.min_separation(shapes.circle(names, radius * 0.99)))
+
+
+def test_min_separation_is_the_closest_pair() -> None:
+    offsets = {"a": (0.0, 0.0), "b": (3.0, 4.0), "c": (0.3, 0.4)}
+    assert shapes.min_separation(offsets) == pytest.approx(0.5)
+    assert shapes.min_separation({"a": (0.0, 0.0)}) == math.inf
