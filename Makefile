@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= runs/demo
 
-.PHONY: demo test lint typecheck check bench clean
+.PHONY: demo test lint typecheck check bench clean compose-up compose-down
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,13 @@ lint: $(STAMP)
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
+
+# The simulated swarm in containers (deploy/README.md): ROBOTS=N regenerates the compose files.
+compose-up: $(STAMP)
+	$(BIN)/python deploy/compose.py up $(if $(ROBOTS),--robots $(ROBOTS))
+
+compose-down:
+	python3 deploy/compose.py down
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py

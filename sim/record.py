@@ -67,7 +67,9 @@ async def record(
         control_rate_hz=cfg.control.rate_hz,
         steady_after_s=steady_after_s if steady_after_s is not None else duration_s / 2,
         loop=aggregate_loops({r: rec.status.get(r, {}) for r in robots}),
-        extra={"interrupted": stop.is_set(), "recorded_by": "swarm record"},
+        # started_at: the wall clock of trace.csv's t = 0, so events timed elsewhere (a
+        # container killed from the host) can be placed on the trace.
+        extra={"interrupted": stop.is_set(), "recorded_by": "swarm record", "started_at": t0},
     )
     write_metrics(out / "metrics.json", metrics)
     write_trace(out / "trace.csv", trace)

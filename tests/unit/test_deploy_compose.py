@@ -1,7 +1,8 @@
 """deploy/docker-compose.yml: it parses, it is what the generator writes, and its design holds.
 
-No Docker engine runs here, so these tests read the file (PyYAML) and check what compose
-would need; `test_deploy_commands.py` runs every service's command with `--check`.
+These read the file (PyYAML) and check what compose needs, on any machine;
+`test_deploy_commands.py` runs every service's command with `--check`, and
+tests/docker/test_compose_swarm.py runs the whole file under a real Docker engine.
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ def test_private_network_volume_profiles_and_variables() -> None:
     services = doc["services"]
     recorder = services["recorder"]
     assert recorder["profiles"] == ["record"]
-    assert "runs:/runs" in recorder["volumes"]
+    assert "${RUNS_DIR:-runs}:/runs" in recorder["volumes"]
     out = recorder["command"][recorder["command"].index("--out") + 1]
     assert out.startswith("/runs/")
     mocap = services["mocap"]

@@ -1,14 +1,13 @@
-"""deploy/Dockerfile, read as instructions (no Docker engine here to build it).
+"""deploy/Dockerfile and its build context, read as instructions (tests/docker/ builds it).
 
-The image must come from the project's own pyproject (every package it declares copied
-into the build stage and installed from there), in two stages, the final one with no
-compiler or build tool and an unprivileged user.
+The image is installed from the project's wheelhouse only (no registry reached from inside
+the build), in two stages from one base, the final one with no compiler or build tool and
+an unprivileged user; the build context (deploy/) copies nothing but what the image needs.
 """
 
 from __future__ import annotations
 
 import re
-import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -22,7 +21,7 @@ def instructions(text: str) -> list[tuple[str, str]]:
     pending = ""
     for raw in text.splitlines():
         line = raw.strip()
-        if not pending and (not line or line.startswith("#")):
+        if not line or line.startswith("#"):
             continue
         if line.endswith("\\"):
             pending += line[:-1] + " "
@@ -44,34 +43,28 @@ def stages(text: str) -> list[list[tuple[str, str]]]:
     return result
 
 
-def test_two_stages_from_the_same_python_base() -> None:
+def test_two_stages_from_the_same_base_the_local_one_by_default() -> None:
     build, runtime = stages(DOCKERFILE.read_text())
-    assert build[0] == ("FROM", "${PYTHON_IMAGE} AS build")
-    assert runtime[0] == ("FROM", "${PYTHON_IMAGE} AS runtime")
+    assert build[0] == ("FROM", "${BASE_IMAGE} AS build")
+    assert runtime[0] == ("FROM", "${BASE_IMAGE} AS runtime")
     arg = next(a for w, a in instructions(DOCKERFILE.read_text()) if w == "ARG")
-    assert re.fullmatch(r"PYTHON_IMAGE=python:3\.1[1-9]-slim-\w+", arg)
+    assert arg == "BASE_IMAGE=swarm-base:bookworm"
+    assert 'NAME="${1:-swarm-base:bookworm}"' in (ROOT / "deploy" / "base_image.sh").read_text()
 
 
-def test_build_stage_installs_the_project_from_its_own_pyproject() -> None:
+def test_build_stage_installs_the_project_from_the_wheelhouse_only() -> None:
     build, _ = stages(DOCKERFILE.read_text())
-    copied = {a.split()[0] for w, a in build if w == "COPY"}
-    copied |= {name for w, a in build if w == "COPY" for name in a.split()[:-1]}
-    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    packages = [p.rstrip("*") for p in project["tool"]["setuptools"]["packages"]["find"]["include"]]
-    assert "pyproject.toml" in copied and project["project"]["readme"] in copied
-    for pkg in packages:
-        assert pkg in copied, f"the build stage does not copy the {pkg}/ package"
-        assert (ROOT / pkg).is_dir()
+    assert ("COPY", "wheelhouse /wheels") in build
     runs = " ".join(a for w, a in build if w == "RUN")
-    assert re.search(r"pip install \"/src", runs)
-    assert "-e " not in runs  # a real install: nothing in the venv points back at /src
+    assert re.search(r"pip install --no-index --find-links /wheels +\"swarm-formation", runs)
+    assert "-e " not in runs  # a real install: nothing in the venv points back at a source
 
 
 def test_final_stage_has_no_build_tools_and_runs_unprivileged() -> None:
     _, runtime = stages(DOCKERFILE.read_text())
     text = " ".join(f"{w} {a}" for w, a in runtime)
     assert not BUILD_TOOLS.search(text), BUILD_TOOLS.search(text)
-    assert "apt-get" not in text
+    assert "apt-get" not in text and "pip install" not in text
     assert ("COPY", "--from=build /opt/swarm /opt/swarm") in runtime
     users = [a for w, a in runtime if w == "USER"]
     assert users and users[-1].split(":")[0] not in ("root", "0")
@@ -80,7 +73,19 @@ def test_final_stage_has_no_build_tools_and_runs_unprivileged() -> None:
     assert any(w == "VOLUME" and "/runs" in a for w, a in runtime)
 
 
-def test_the_dockerignore_keeps_the_venv_and_the_tests_out() -> None:
-    ignored = (ROOT / "deploy" / "Dockerfile.dockerignore").read_text().split()
-    assert {".venv", ".git", "tests", "runs"} <= set(ignored)
-    assert "README.md" not in ignored  # pyproject's readme is part of the build
+def test_the_build_context_lets_in_only_what_is_copied() -> None:
+    rules = [
+        line
+        for line in (ROOT / "deploy" / ".dockerignore").read_text().splitlines()
+        if line and not line.startswith("#")
+    ]
+    assert rules[0] == "*"  # everything out (the TLS keys in zenoh/secure/ above all) ...
+    allowed = {r.removeprefix("!") for r in rules[1:]}
+    copied = {
+        a.split()[0]
+        for stage in stages(DOCKERFILE.read_text())
+        for w, a in stage
+        if w == "COPY" and not a.startswith("--from")
+    }
+    # ... and back in, exactly what the Dockerfile copies.
+    assert {c.split("/")[0] for c in copied} == {a.split("/")[0] for a in allowed}

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# What the compose swarm's test (tests/docker/) needs on a fresh machine, installed by CI:
+# Debian's Docker engine, docker-compose 1.29 and debootstrap, and the local base image
+# (deploy/base_image.sh; cached by name, so a machine that has it skips the minute it takes).
+# The test starts dockerd itself when none runs; this script stops the one it started.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+need=()
+command -v dockerd >/dev/null || need+=(docker.io)
+command -v docker-compose >/dev/null || need+=(docker-compose)
+command -v debootstrap >/dev/null || need+=(debootstrap)
+if ((${#need[@]})); then
+  apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}" >/dev/null
+fi
+started=""
+if ! docker info >/dev/null 2>&1; then
+  # No NAT or forwarding rules: the swarm's network is a private bridge, nothing published.
+  dockerd --iptables=false >/tmp/ci-dockerd.log 2>&1 &
+  started=$!
+  for _ in $(seq 120); do docker info >/dev/null 2>&1 && break; sleep 0.5; done
+fi
+trap '[[ -n "$started" ]] && kill "$started" && wait "$started" || true' EXIT
+docker info >/dev/null
+deploy/base_image.sh >/dev/null

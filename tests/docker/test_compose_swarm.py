@@ -1,0 +1,189 @@
+"""The docker-compose swarm, run for real: built, started, recorded, one agent killed, torn down.
+
+Everything deploy/compose.py does for `make compose-up` / `make compose-down`, under a
+project name of its own, on the project's private bridge network (nothing published on the
+host). The recorder is a container writing its run folder to a temporary host folder.
+
+Without a Docker engine it skips, except on CI (CI=true), where it fails: CI installs the
+engine itself (deploy/ci_docker_setup.sh), so a missing engine there is a broken set-up.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.docker, pytest.mark.timeout(600)]
+
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
+STEADY_RECORD_S = 40.0
+KILL_RECORD_S = 35.0
+KILLED = "tb3_3"  # not the informed robot: the ring loses a member, not its reference
+# The circle is static: its robots settle and stand still, so a killed one would stop
+# trivially. The kill is made on the same circle driven along +x (deploy/compose/
+# circle-moving.toml), where every robot is moving and the killed one is the rearmost.
+MOVING = "/etc/swarm/sim/circle-moving.toml"
+KILL_AFTER_S = 8.0  # into the recording: the circle is on its way
+TRUTH_PERIOD_S = 0.01  # trace.csv's rows: a command is seen at most this late
+STOP_WITHIN_S = 0.5
+KEEP_FORMATION_AFTER_S = 5.0  # the survivors' errors are judged from 5 s after the kill on
+
+
+def load_compose() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("deploy_compose", DEPLOY / "compose.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["deploy_compose"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+compose = load_compose()
+
+
+@pytest.fixture(scope="module")
+def engine(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    log = tmp_path_factory.mktemp("dockerd") / "dockerd.log"
+    try:
+        started = compose.start_engine(log)
+    except compose.ComposeError as exc:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI must run the compose swarm, but: {exc}")
+        pytest.skip(str(exc))
+    try:
+        yield
+    finally:
+        compose.stop_engine(started)
+
+
+def read_trace(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    data = np.array(rows[1:], dtype=float)
+    return data[:, 0], {h: data[:, i] for i, h in enumerate(rows[0])}
+
+
+def figures(name: str, values: dict[str, Any]) -> None:
+    """The measured figures, for docs/deploy.md (pytest -s shows them; CI logs keep them)."""
+    print(f"\ncompose swarm {name}: {json.dumps(values)}", flush=True)
+
+
+def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
+    engine: None, tmp_path: Path
+) -> None:
+    project = f"swarmci{os.getpid()}"
+    image = f"swarm-formation:{project}"
+    robots = compose.robot_names()
+    t_start = time.monotonic()
+    build_s = compose.build_image(image)
+    swarm = compose.Swarm(project, variables={"SWARM_IMAGE": image, "FORMATION": "circle"})
+    try:
+        swarm.up()
+        swarm.wait_healthy(["router", "world", "leader", *robots])
+        up_s = time.monotonic() - t_start - build_s
+
+        steady = tmp_path / "steady"
+        swarm.record(STEADY_RECORD_S, steady)
+        m = json.loads((steady / "metrics.json").read_text())
+        health = swarm.health()
+        figures(
+            "steady",
+            {
+                "build_s": round(build_s, 1),
+                "up_s": round(up_s, 1),
+                "steady_max_error_m": m["summary"]["steady_max_error_m"],
+                "health": health,
+            },
+        )
+        assert m["robots"] == len(robots) and m["formation"] == "circle"
+        assert m["summary"]["steady_max_error_m"] <= 0.02, m["summary"]
+        assert m["summary"]["collisions"] == 0
+        assert all(health[s] == "healthy" for s in ["router", "world", "leader", *robots]), health
+
+        swarm.set_formation(MOVING)
+        killed = tmp_path / "kill"
+        swarm.record(KILL_RECORD_S, killed, detach=True)
+        recorder = swarm.containers()["recorder"]["Id"]
+        # The recorder records from the moment its Zenoh link is up and it has heard every
+        # member alive; the trace's own clock says afterwards where the kill fell.
+        deadline = time.monotonic() + 60
+        probe = ["docker", "exec", recorder, "python", compose.HEALTHCHECK, "connected", "7447"]
+        while subprocess.run(probe, capture_output=True, check=False).returncode != 0:
+            assert time.monotonic() < deadline, "the recorder never reached the router"
+            time.sleep(0.5)
+        time.sleep(KILL_AFTER_S)  # a margin only: where the kill fell is checked on the trace
+        agent = swarm.containers()[KILLED]["Id"]
+        t_kill = time.time()
+        subprocess.run(["docker", "kill", agent], check=True, capture_output=True)
+        t_killed = time.time()
+        subprocess.run(
+            ["docker", "wait", recorder],
+            check=True,
+            capture_output=True,
+            timeout=KILL_RECORD_S + 60,
+        )
+        compose.give_back(killed)
+        after_kill = swarm.health()
+        assert after_kill[KILLED] == "exited", after_kill  # and not restarted
+        assert all(after_kill[r] == "healthy" for r in robots if r != KILLED), after_kill
+
+        km = json.loads((killed / "metrics.json").read_text())
+        t, col = read_trace(killed / "trace.csv")
+        at = t_kill - km["started_at"]
+        assert 2.0 <= at <= t[-1] - KEEP_FORMATION_AFTER_S - 2.0, f"kill at {at:.1f} s"
+        v, w = col[f"{KILLED}_applied_v"], col[f"{KILLED}_applied_w"]
+        before = (t > at - 1.0) & (t < at)
+        assert np.abs(v[before]).min() > 0.02, "the robot was not moving when it was killed"
+        moving = np.flatnonzero((np.abs(v) > 0) | (np.abs(w) > 0))
+        assert moving[-1] + 1 < len(t), "the killed robot never stopped"
+        stopped_at = t[moving[-1] + 1]
+        # The agent's last command: where the commanded (v, w) last changed. The agent was
+        # alive when it sent it, so the world's zero is at most this long after the death:
+        # a bound that the time the `docker kill` call takes on a busy machine cannot move.
+        cv, cw = col[f"{KILLED}_v"], col[f"{KILLED}_w"]
+        changed = np.flatnonzero((np.diff(cv) != 0) | (np.diff(cw) != 0))
+        last_command = t[changed[-1] + 1] - TRUTH_PERIOD_S
+        assert last_command <= t_killed - km["started_at"], "it commanded after the kill"
+        stop_bound = stopped_at - last_command
+        rest = t >= stopped_at
+        x, y = col[f"{KILLED}_x"][rest], col[f"{KILLED}_y"][rest]
+        survivors = [r for r in robots if r != KILLED]
+        judged = t >= at + KEEP_FORMATION_AFTER_S
+        survivors_max = max(float(col[f"{r}_error"][judged].max()) for r in survivors)
+        figures(
+            "kill",
+            {
+                "stop_after_last_command_s": round(stop_bound, 3),
+                "stop_after_kill_call_s": round(stopped_at - at, 3),
+                "docker_kill_call_s": round(t_killed - t_kill, 3),
+                "survivors_max_error_m": round(survivors_max, 4),
+                "kill_at_s": round(at, 2),
+            },
+        )
+        assert stop_bound <= STOP_WITHIN_S
+        assert np.hypot(x - x[0], y - y[0]).max() < 1e-6  # at rest, not creeping
+        assert survivors_max <= 0.05
+        assert km["summary"]["collisions"] == 0
+    finally:
+        t_down = time.monotonic()
+        swarm.down()
+        down_s = time.monotonic() - t_down
+        left = swarm.leftovers()
+        subprocess.run(["docker", "rmi", image], check=False, capture_output=True)
+        compose.prune_build_stage()
+        figures(
+            "down", {"down_s": round(down_s, 1), "test_s": round(time.monotonic() - t_start, 1)}
+        )
+    assert left == {"containers": [], "networks": [], "volumes": []}, left
