@@ -41,7 +41,8 @@ ENV PATH=/opt/swarm/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     MPLCONFIGDIR=/tmp/matplotlib
-VOLUME /runs
+# No VOLUME: it would give every container an anonymous volume that `down` may leave behind;
+# the recorder mounts its run folder at /runs itself (the compose file's RUNS_DIR).
 WORKDIR /runs
 USER swarm
 # Each swarm command handles SIGTERM itself (agents send zero to their robot on the way out).

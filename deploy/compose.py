@@ -1,6 +1,6 @@
 """Builds, starts, records and tears down the docker-compose swarm: one command per step.
 
-    deploy/compose.py up [--robots N] [--formation F] [--mocap natnet] [--base IMAGE]
+    deploy/compose.py up [--robots N | --config SWARM.toml] [--formation F] [--mocap natnet]
     deploy/compose.py record --duration 40 --out runs/compose     # the run folder, from a container
     deploy/compose.py down                                        # nothing left behind
     deploy/compose.py build | wheelhouse | base                   # the steps `up` runs first
@@ -329,8 +329,9 @@ def give_back(out: Path) -> None:
 # --- the command line ----------------------------------------------------------------------------
 
 
-def generate(robots: int) -> None:
-    gen = [sys.executable, str(DEPLOY / "compose_gen.py"), "--robots", str(robots)]
+def generate(robots: int | None, config: Path | None) -> None:
+    gen = [sys.executable, str(DEPLOY / "compose_gen.py")]
+    gen += ["--config", str(config)] if config is not None else ["--robots", str(robots)]
     log(run(gen).strip())
 
 
@@ -352,6 +353,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         s.add_argument("--image", default=DEFAULT_IMAGE)
         if name == "up":
             s.add_argument("--robots", type=int, help="regenerate the compose files for N robots")
+            s.add_argument("--config", type=Path, help="... or for this swarm file's robots")
             s.add_argument("--formation", default="circle")
             s.add_argument("--mocap", choices=("direct", "natnet"), default="direct")
             s.add_argument("--no-build", action="store_true", help="use the image as it is")
@@ -369,8 +371,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.step == "build":
             log(f"built {args.image} in {build_image(args.image, args.base, args.extras):.0f} s")
         elif args.step == "up":
-            if args.robots is not None:
-                generate(args.robots)
+            if args.robots is not None or args.config is not None:
+                generate(args.robots, args.config)
             if not args.no_build:
                 seconds = build_image(args.image, args.base, args.extras)
                 log(f"built {args.image} in {seconds:.0f} s")

@@ -86,6 +86,7 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
     project = f"swarmci{os.getpid()}"
     image = f"swarm-formation:{project}"
     robots = compose.robot_names()
+    volumes_before = set(compose.run(["docker", "volume", "ls", "-q"]).split())
     t_start = time.monotonic()
     build_s = compose.build_image(image)
     swarm = compose.Swarm(project, variables={"SWARM_IMAGE": image, "FORMATION": "circle"})
@@ -181,6 +182,10 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
         swarm.down()
         down_s = time.monotonic() - t_down
         left = swarm.leftovers()
+        # Anonymous volumes carry no project label: any volume that is new counts too.
+        left["volumes"] += sorted(
+            set(compose.run(["docker", "volume", "ls", "-q"]).split()) - volumes_before
+        )
         subprocess.run(["docker", "rmi", image], check=False, capture_output=True)
         compose.prune_build_stage()
         figures(

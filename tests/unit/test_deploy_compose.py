@@ -136,3 +136,35 @@ def test_env_example_names_every_variable_with_the_compose_defaults() -> None:
 def test_no_yaml_anchors_or_aliases_in_the_generated_file() -> None:
     text = (DEPLOY / "docker-compose.yml").read_text()
     assert not re.search(r"[&*]id\d+", text)
+
+
+def test_a_given_swarm_file_gets_one_agent_per_robot_and_must_be_simulated(
+    tmp_path: Path,
+) -> None:
+    gen = generator()
+    given = tmp_path / "lab.toml"
+    given.write_text(
+        'name = "lab"\n'
+        + "".join(
+            f'[[robots]]\nname = "{n}"\nrigid_body_id = {i}\ndriver = "sim"\n'
+            for i, n in enumerate(["red", "green", "blue"], 1)
+        )
+        + '[graph]\nedges = [["red", "green"], ["green", "blue"]]\ninformed = ["red"]\n'
+        + "[world]\ncommand_timeout_s = 0.25\n"
+    )
+    out = tmp_path / "deploy"
+    assert gen.main(["--config", str(given), "--out", str(out)]) == 0
+    doc = load((out / "docker-compose.yml").read_text())
+    agents = sorted(n for n, svc in doc["services"].items() if svc["command"][0] == "agent")
+    assert agents == ["blue", "green", "red"]
+    cfg = load_config(out / "compose" / "swarm.toml")
+    assert cfg.name == "lab" and cfg.world.command_timeout_s == 0.25  # the file's own wins
+    assert set(json.loads((out / "compose" / "starts.json").read_text())) == set(agents)
+    given.write_text(given.read_text().replace('driver = "sim"', 'driver = "serial"', 1))
+    assert gen.main(["--config", str(given), "--out", str(tmp_path / "no")]) == 2
+    assert not (tmp_path / "no").exists()
+
+
+def test_the_compose_swarm_zeroes_a_silent_robot_within_the_watchdog_time() -> None:
+    cfg = load_config(DEPLOY / "compose" / "swarm.toml")
+    assert cfg.world.command_timeout_s == cfg.timeouts.watchdog_s == 0.3

@@ -70,7 +70,8 @@ def test_final_stage_has_no_build_tools_and_runs_unprivileged() -> None:
     assert users and users[-1].split(":")[0] not in ("root", "0")
     assert ("ENTRYPOINT", '["swarm"]') in runtime
     assert ("STOPSIGNAL", "SIGTERM") in runtime
-    assert any(w == "VOLUME" and "/runs" in a for w, a in runtime)
+    assert ("WORKDIR", "/runs") in runtime
+    assert not any(w == "VOLUME" for w, _ in runtime)  # no anonymous volume per container
 
 
 def test_the_build_context_lets_in_only_what_is_copied() -> None:
