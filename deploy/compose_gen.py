@@ -10,18 +10,22 @@ description, and checked in for the default of 4:
 - `docker-compose.yml`: a router, the world, the leader, one service per robot, and two
   services behind profiles: `mocap` (profile `natnet`: the NatNet bridge, sharing the
   world's network namespace so the world's NatNet stream stays on 127.0.0.1) and
-  `recorder` (profile `record`: writes the run folder to the `runs` volume for DURATION s);
+  `recorder` (profile `record`: writes the run folder to /runs for DURATION s: the `runs`
+  volume, or the host folder RUNS_DIR names);
 - `compose/swarm.toml`: N simulated robots on a ring graph, the first one informed (the
-  kernel's `default_config`);
+  kernel's `default_config`), or the robots and graph of a swarm file given with
+  `--config` (every robot on the `sim` driver); the world's command timeout is 0.3 s
+  unless the file sets its own;
 - `compose/starts.json`: start poses on a row, 0.6 m apart, facing +y.
 
 What does not depend on N stays a compose variable with a default, read from `.env` or
 `--env-file` at `docker compose up` time: FORMATION, DURATION, SEED, MOCAP, NATNET_VERSION,
-RUN_NAME, SWARM_IMAGE. Change ROBOTS and run this script again; `--check` exits 1 when the files on
-disk differ from what it would write (the tests run it).
+RUN_NAME, RUNS_DIR, SWARM_IMAGE, BASE_IMAGE. Change ROBOTS and run this script again; `--check`
+exits 1 when the files on disk differ from what it would write (the tests run it).
 
 Every container is a client of the `router` service by name (deploy/zenoh/compose-*.json5),
-multicast scouting off, on a private (internal) network.
+multicast scouting off, on a private (internal) network, and has a health check (its
+link to the router; deploy/healthcheck.py). Only the router's service builds the image.
 """
 
 from __future__ import annotations
