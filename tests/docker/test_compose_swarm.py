@@ -175,7 +175,15 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
         )
         assert stop_bound <= STOP_WITHIN_S
         assert np.hypot(x - x[0], y - y[0]).max() < 1e-6  # at rest, not creeping
-        assert survivors_max <= 0.05
+        # Each survivor's worst error and when, for the post-mortem of a failure.
+        worst = {
+            r: (
+                round(float(col[f"{r}_error"][judged].max()), 3),
+                round(float(t[judged][np.argmax(col[f"{r}_error"][judged])]), 2),
+            )
+            for r in survivors
+        }
+        assert survivors_max <= 0.05, f"kill at {at:.2f} s; worst (m, s): {worst}; {killed}"
         assert km["summary"]["collisions"] == 0
     finally:
         t_down = time.monotonic()
