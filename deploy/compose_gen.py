@@ -10,18 +10,22 @@ description, and checked in for the default of 4:
 - `docker-compose.yml`: a router, the world, the leader, one service per robot, and two
   services behind profiles: `mocap` (profile `natnet`: the NatNet bridge, sharing the
   world's network namespace so the world's NatNet stream stays on 127.0.0.1) and
-  `recorder` (profile `record`: writes the run folder to the `runs` volume for DURATION s);
+  `recorder` (profile `record`: writes the run folder to /runs for DURATION s: the `runs`
+  volume, or the host folder RUNS_DIR names);
 - `compose/swarm.toml`: N simulated robots on a ring graph, the first one informed (the
-  kernel's `default_config`);
+  kernel's `default_config`), or the robots and graph of a swarm file given with
+  `--config` (every robot on the `sim` driver); the world's command timeout is 0.3 s
+  unless the file sets its own;
 - `compose/starts.json`: start poses on a row, 0.6 m apart, facing +y.
 
 What does not depend on N stays a compose variable with a default, read from `.env` or
 `--env-file` at `docker compose up` time: FORMATION, DURATION, SEED, MOCAP, NATNET_VERSION,
-RUN_NAME, SWARM_IMAGE. Change ROBOTS and run this script again; `--check` exits 1 when the files on
-disk differ from what it would write (the tests run it).
+RUN_NAME, RUNS_DIR, SWARM_IMAGE, BASE_IMAGE. Change ROBOTS and run this script again; `--check`
+exits 1 when the files on disk differ from what it would write (the tests run it).
 
 Every container is a client of the `router` service by name (deploy/zenoh/compose-*.json5),
-multicast scouting off, on a private (internal) network.
+multicast scouting off, on a private (internal) network, and has a health check (its
+link to the router; deploy/healthcheck.py). Only the router's service builds the image.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import argparse
 import json
 import math
 import sys
+import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -62,17 +67,36 @@ VARIABLES: dict[str, str] = {
     "MOCAP": "direct",
     "NATNET_VERSION": "3.0",
     "RUN_NAME": "latest",
+    "RUNS_DIR": "runs",
     "SWARM_IMAGE": "swarm-formation:latest",
+    "BASE_IMAGE": "swarm-base:bookworm",
 }
+# The world zeroes a robot whose commands stop for this long (the driver watchdog's figure,
+# `timeouts.watchdog_s`): a killed agent's robot is at rest within 0.3 s of its last command.
+COMMAND_TIMEOUT_S = 0.3
+# Each container's health: its Zenoh link to the router is up (deploy/healthcheck.py reads
+# the container's own /proc/net/tcp; no Zenoh session is opened, so it costs ~20 ms).
+HEALTHCHECK = "/usr/local/lib/swarm/healthcheck.py"
+HEALTH_TIMING = {"interval": "2s", "timeout": "2s", "retries": 15}
 
 
 def var(name: str) -> str:
     return f"${{{name}:-{VARIABLES[name]}}}"
 
 
-def swarm_file(robots: int) -> dict[str, Any]:
-    data = default_config(robots)
-    parse_config(data, "generated swarm file")  # a generator bug must not reach a container
+def swarm_file(robots: int, given: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The kernel's default for N robots, or a given swarm file's own robots and graph.
+
+    A given file must drive every robot with the `sim` driver: in compose the world is the
+    robots, and an agent with a serial driver would look for an OpenCR in its container.
+    """
+    data = dict(given) if given is not None else default_config(robots)
+    if given is not None:
+        real = [r.get("name") for r in data.get("robots", []) if r.get("driver", "sim") != "sim"]
+        if real:
+            raise ValueError(f'robots {real}: the compose swarm needs driver = "sim"')
+    data["world"] = {"command_timeout_s": COMMAND_TIMEOUT_S, **data.get("world", {})}
+    parse_config(data, "generated swarm file")  # a bad file must not reach a container
     return data
 
 
@@ -85,16 +109,20 @@ def starts(names: Sequence[str]) -> dict[str, list[float]]:
     }
 
 
+def _health(check: str) -> dict[str, Any]:
+    return {"test": ["CMD", "python", HEALTHCHECK, check, str(ROUTER_PORT)], **HEALTH_TIMING}
+
+
 def _base(depends: Mapping[str, str] | None = None) -> dict[str, Any]:
     svc: dict[str, Any] = {
         "image": var("SWARM_IMAGE"),
-        "build": {"context": "..", "dockerfile": "deploy/Dockerfile"},
         "init": True,  # tini as PID 1 forwards SIGTERM, so each process stops its robot
         "stop_signal": "SIGTERM",
         "stop_grace_period": "10s",
         "networks": ["swarm"],
         "volumes": [f"./compose:{INPUTS}:ro", f"./zenoh:{ZENOH}:ro"],
         "restart": "on-failure",
+        "healthcheck": _health("connected"),
     }
     if depends:
         svc["depends_on"] = {k: {"condition": v} for k, v in depends.items()}
@@ -106,18 +134,16 @@ def compose(names: Sequence[str]) -> dict[str, Any]:
     services: dict[str, Any] = {
         "router": {
             **_base(),
-            "command": ["router", "--config", ROUTER],
-            "healthcheck": {
-                "test": [
-                    "CMD",
-                    "python",
-                    "-c",
-                    f"import socket; socket.create_connection(('127.0.0.1', {ROUTER_PORT}), 1)",
-                ],
-                "interval": "2s",
-                "timeout": "2s",
-                "retries": 15,
+            # Only the router builds: every service runs this one image, and compose would
+            # otherwise build it once per service. The build context is deploy/ itself: the
+            # wheelhouse (deploy/compose.py wheelhouse), the Zenoh configs, the health check.
+            "build": {
+                "context": ".",
+                "dockerfile": "Dockerfile",
+                "args": {"BASE_IMAGE": var("BASE_IMAGE")},
             },
+            "command": ["router", "--config", ROUTER],
+            "healthcheck": _health("listening"),
         },
         "world": {
             **_base(router_up),
@@ -173,7 +199,9 @@ def compose(names: Sequence[str]) -> dict[str, Any]:
             "command": ["agent", "--config", CONFIG, "--robot", name, "--bus", CLIENT],
         }
     recorder = _base(router_up)
-    recorder["volumes"] = [*recorder["volumes"], f"runs:{RUNS}"]
+    # RUNS_DIR: the `runs` volume, or a host folder (an absolute path) to bind-mount instead.
+    recorder["volumes"] = [*recorder["volumes"], f"{var('RUNS_DIR')}:{RUNS}"]
+    del recorder["healthcheck"]  # it runs for DURATION s and exits: nothing waits on it
     recorder.update(
         {
             "profiles": ["record"],
@@ -192,8 +220,8 @@ def compose(names: Sequence[str]) -> dict[str, Any]:
         }
     )
     services["recorder"] = recorder
+    # No top-level `name`: docker-compose 1.29 rejects it; the project is named with -p.
     return {
-        "name": "swarm",
         "services": services,
         # internal: no route out of the project network; the swarm talks only to itself.
         "networks": {"swarm": {"driver": "bridge", "internal": True}},
@@ -213,20 +241,20 @@ HEADER = """\
 # GENERATED by deploy/compose_gen.py: change the number of robots with
 #   python deploy/compose_gen.py --robots N
 # and the rest with variables in deploy/.env (see .env.example) or --env-file:
-#   FORMATION, DURATION, SEED, MOCAP (direct|natnet), NATNET_VERSION, RUN_NAME, SWARM_IMAGE.
-#   docker compose -f deploy/docker-compose.yml up --build
-#   docker compose -f deploy/docker-compose.yml --profile natnet up   # with MOCAP=natnet
-#   docker compose -f deploy/docker-compose.yml --profile record up --exit-code-from recorder
-# See deploy/README.md (this file was validated here, but never run under Docker here).
+#   FORMATION, DURATION, SEED, MOCAP (direct|natnet), NATNET_VERSION, RUN_NAME, RUNS_DIR,
+#   SWARM_IMAGE, BASE_IMAGE.
+# One command builds, starts and stops it (deploy/README.md):
+#   make compose-up / make compose-down       (deploy/compose.py up / down)
+#   docker compose -f deploy/docker-compose.yml --profile record run --rm recorder
 """
 
 
-def render(robots: int) -> dict[str, str]:
+def render(robots: int, given: Mapping[str, Any] | None = None) -> dict[str, str]:
     """Every generated file's text, by path relative to deploy/."""
-    data = swarm_file(robots)
+    data = swarm_file(robots, given)
     names = [r["name"] for r in data["robots"]]
     text = yaml.dump(compose(names), Dumper=_Dumper, sort_keys=False, width=100)
-    header = HEADER.format(n=robots, names=", ".join(names))
+    header = HEADER.format(n=len(names), names=", ".join(names))
     return {
         "docker-compose.yml": header + text,
         "compose/swarm.toml": "# GENERATED by deploy/compose_gen.py\n" + tomli_w.dumps(data),
@@ -253,6 +281,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="Generate the compose swarm for N robots.")
     p.add_argument("--robots", type=int, help=f"number of robots (default {DEFAULT_ROBOTS})")
     p.add_argument("--env-file", type=Path, help="read ROBOTS from this env file")
+    p.add_argument("--config", type=Path, help="a swarm file (sim drivers) instead of N defaults")
     p.add_argument("--out", type=Path, default=HERE, help="deploy folder to write into")
     p.add_argument("--check", action="store_true", help="exit 1 if the files differ")
     args = p.parse_args(argv)
@@ -264,8 +293,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not 1 <= robots <= 64:
         print("compose_gen: --robots must be within 1..64", file=sys.stderr)
         return 2
+    given = None
+    if args.config is not None:
+        try:
+            given = tomllib.loads(args.config.read_text())
+            files = render(robots, given)
+        except (OSError, tomllib.TOMLDecodeError, ValueError) as exc:
+            print(f"compose_gen: {args.config}: {exc}", file=sys.stderr)
+            return 2
+        robots = len(given["robots"])
+    else:
+        files = render(robots)
     stale = []
-    for rel, text in render(robots).items():
+    for rel, text in files.items():
         path = args.out / rel
         if args.check:
             if not path.exists() or path.read_text() != text:

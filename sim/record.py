@@ -66,7 +66,9 @@ async def record(
         loop=aggregate_loops({r: rec.status.get(r, {}) for r in robots}),
         arena=cfg.arena,
         robot_radius_m=cfg.limits.robot_radius_m,
-        extra={"interrupted": stop.is_set(), "recorded_by": "swarm record"},
+        # started_at: the wall clock of trace.csv's t = 0, so events timed elsewhere (a
+        # container killed from the host) can be placed on the trace.
+        extra={"interrupted": stop.is_set(), "recorded_by": "swarm record", "started_at": t0},
     )
     write_run_folder(
         out,
