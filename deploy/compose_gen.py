@@ -56,6 +56,10 @@ RUNS = "/runs"
 CONFIG = f"{INPUTS}/swarm.toml"
 STARTS = f"{INPUTS}/starts.json"
 CLIENT = f"{ZENOH}/compose-client.json5"
+# The compose network is a private bridge between this host's containers, simulated robots
+# only: plain text is accepted there, on purpose (`--insecure`). Real robots use the
+# mutual-TLS deployment (docs/security.md).
+INSECURE = "--insecure"
 ROUTER = f"{ZENOH}/compose-router.json5"
 ROUTER_PORT = 7447
 
@@ -176,6 +180,7 @@ def compose(names: Sequence[str]) -> dict[str, Any]:
                 CONFIG,
                 "--bus",
                 CLIENT,
+                INSECURE,
                 "--server",
                 "127.0.0.1",
                 "--interface",
@@ -188,7 +193,16 @@ def compose(names: Sequence[str]) -> dict[str, Any]:
     services["mocap"] = mocap
     services["leader"] = {
         **_base(router_up),
-        "command": ["leader", "--config", CONFIG, "--formation", var("FORMATION"), "--bus", CLIENT],
+        "command": [
+            "leader",
+            "--config",
+            CONFIG,
+            "--formation",
+            var("FORMATION"),
+            "--bus",
+            CLIENT,
+            INSECURE,
+        ],
     }
     # On `down`, compose stops dependents first: agents before the world, as `swarm sim`
     # does, so each one's last zero command still reaches a running world.
@@ -196,7 +210,7 @@ def compose(names: Sequence[str]) -> dict[str, Any]:
     for name in names:
         services[name] = {
             **_base(agent_deps),
-            "command": ["agent", "--config", CONFIG, "--robot", name, "--bus", CLIENT],
+            "command": ["agent", "--config", CONFIG, "--robot", name, "--bus", CLIENT, INSECURE],
         }
     recorder = _base(router_up)
     # RUNS_DIR: the `runs` volume, or a host folder (an absolute path) to bind-mount instead.

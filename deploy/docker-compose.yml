@@ -107,6 +107,7 @@ services:
     - /etc/swarm/sim/swarm.toml
     - --bus
     - /etc/swarm/zenoh/compose-client.json5
+    - --insecure
     - --server
     - 127.0.0.1
     - --interface
@@ -145,6 +146,7 @@ services:
     - ${FORMATION:-circle}
     - --bus
     - /etc/swarm/zenoh/compose-client.json5
+    - --insecure
   tb3_1:
     image: ${SWARM_IMAGE:-swarm-formation:latest}
     init: true
@@ -179,6 +181,7 @@ services:
     - tb3_1
     - --bus
     - /etc/swarm/zenoh/compose-client.json5
+    - --insecure
   tb3_2:
     image: ${SWARM_IMAGE:-swarm-formation:latest}
     init: true
@@ -213,6 +216,7 @@ services:
     - tb3_2
     - --bus
     - /etc/swarm/zenoh/compose-client.json5
+    - --insecure
   tb3_3:
     image: ${SWARM_IMAGE:-swarm-formation:latest}
     init: true
@@ -247,6 +251,7 @@ services:
     - tb3_3
     - --bus
     - /etc/swarm/zenoh/compose-client.json5
+    - --insecure
   tb3_4:
     image: ${SWARM_IMAGE:-swarm-formation:latest}
     init: true
@@ -281,6 +286,7 @@ services:
     - tb3_4
     - --bus
     - /etc/swarm/zenoh/compose-client.json5
+    - --insecure
   recorder:
     image: ${SWARM_IMAGE:-swarm-formation:latest}
     init: true
