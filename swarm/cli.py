@@ -84,7 +84,8 @@ def router(
     run_router(profile, stop)
 
 
-KERNEL_COMMANDS = frozenset({"check-config", "router"})
+# The commands defined above, before any component mounts its own.
+KERNEL_COMMANDS = frozenset(c.name for c in app.registered_commands if c.name)
 GROUP = "swarm.cli"
 
 

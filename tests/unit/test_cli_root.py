@@ -8,6 +8,7 @@ with the given arguments (in-process, every test's imports would already be ther
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from importlib.metadata import EntryPoint, entry_points
@@ -52,17 +53,11 @@ def run_cli(tmp_path: Path, *argv: str, broken: bool = False) -> dict[str, Any]:
         capture_output=True,
         text=True,
         timeout=120,
-        env={**_environ(), **env},
+        env={**{k: v for k, v in os.environ.items() if k != "BROKEN"}, **env},
     )
     result: dict[str, Any] = json.loads(out.read_text())
     result["stdout"], result["stderr"] = done.stdout, done.stderr
     return result
-
-
-def _environ() -> dict[str, str]:
-    import os
-
-    return {k: v for k, v in os.environ.items() if k != "BROKEN"}
 
 
 def loaded(modules: list[str], packages: tuple[str, ...]) -> list[str]:
