@@ -74,9 +74,7 @@ class LeaderRuntime:
         self._formation: Formation | None = None
         self._assign_by: float | None = None
         if plan.gather is None or not plan.gather.assign:
-            self._formation = Formation(
-                formation=plan.name, version=1, offsets=self.offsets, start=self._start_frame()
-            )
+            self._formation = self._template()
         self.positions: dict[str, tuple[float, float, float]] = {}  # x, y, receipt time
         # A static plan has nothing to pace; not reading 8 robots' poses at 120 Hz then
         # spares the router and the cores (an 8-robot crossing on 2 cores needs them).
@@ -138,13 +136,14 @@ class LeaderRuntime:
             self.assignment = "nearest slots"
         elif now < self._assign_by:
             return
-        self._formation = Formation(
-            formation=self.plan.name, version=1, offsets=self.offsets, start=self._start_frame()
-        )
+        self._formation = self._template()
 
-    def _start_frame(self) -> tuple[float, float, float, float]:
+    def _template(self) -> Formation:
+        """The template as the agents get it: the slots, and the frame xi_d(0) they start in."""
         x, y, theta, scale = (float(v) for v in self._xi0)
-        return (x, y, theta, scale)
+        return Formation(
+            formation=self.plan.name, version=1, offsets=self.offsets, start=(x, y, theta, scale)
+        )
 
     def tick(self, now: float) -> None:
         if self._formation is None:

@@ -44,6 +44,7 @@ def test_template_waits_for_poses_then_assigns_nearest_slots_and_the_clock_waits
         assert len(templates) == 1
         for i, r in enumerate(ROBOTS):
             assert templates[0].offsets[r] == pytest.approx(plan.offsets[ROBOTS[(i + 1) % 4]])
+        assert templates[0].start == pytest.approx(tuple(xi0))  # the frame agents start in
         assert not rt.started  # 0.3 m out: not gathered
 
         # In their (assigned) slots, fresh, for the hold time: the clock starts.
@@ -76,6 +77,7 @@ def test_a_plan_without_gathering_starts_at_once_in_file_order() -> None:
         assert rt.started
         for r in ROBOTS:
             assert templates[0].offsets[r] == pytest.approx(plan.offsets[r])
+        assert templates[0].start == pytest.approx(tuple(plan.reference.sample(0.0).xi))
         await bus.close()
 
     asyncio.run(main())
