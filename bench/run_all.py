@@ -43,6 +43,7 @@ BENCHES = (
     Bench("safety", _script("safety"), (), "safety.md"),
     Bench("mocap_latency", _script("mocap_latency"), ("--seconds", "5"), "mocap_latency.md"),
     Bench("natnet_accuracy", _script("natnet_accuracy"), ("--seeds", "1"), "natnet_accuracy.md"),
+    Bench("agent_rss", _script("agent_rss"), ("--duration", "10", "--repeat", "2"), "agent_rss.md"),
     Bench(
         "formations",
         (sys.executable, "-m", "swarm", "bench", "formations"),
