@@ -244,7 +244,8 @@ class PolygonObstacle(_Section):
 class ArenaSection(_Section):
     """The floor the robots may use, in metres in the mocap frame, and its static obstacles.
 
-    The agent enforces the bounds as a geofence; navigation plans around the obstacles.
+    Validated here; meant for the agent's geofence and for navigation around the obstacles,
+    which do not read it yet.
     """
 
     x_min: float
@@ -279,7 +280,7 @@ class SwarmConfig(_Section):
     safety: SafetySection = SafetySection()
     leader: LeaderSection = LeaderSection()
     world: WorldSection = WorldSection()
-    # No arena means no geofence and no static obstacles (the sim supplies its own default).
+    # No arena: no bounds and no static obstacles.
     arena: ArenaSection | None = None
 
     @model_validator(mode="after")
