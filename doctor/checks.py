@@ -18,9 +18,7 @@ from packaging.specifiers import InvalidSpecifier, SpecifierSet
 from packaging.utils import canonicalize_name
 from packaging.version import InvalidVersion
 
-from swarm.checks import Check, Verdict
-
-__all__ = ["Check", "Endpoint", "Requirement", "Verdict"]
+from swarm.checks import Check
 
 DISTRIBUTION = "swarm-formation"
 CLOCK_WARN_S = 0.05

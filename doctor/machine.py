@@ -33,7 +33,6 @@ from typing import Any
 
 from doctor.checks import (
     DISTRIBUTION,
-    Check,
     Endpoint,
     Requirement,
     check_clock,
@@ -48,7 +47,7 @@ from doctor.checks import (
     parse_endpoint,
     parse_requirements,
 )
-from swarm.checks import CheckContext
+from swarm.checks import Check, CheckContext
 
 # The core dependencies, for a source tree run without the distribution installed.
 FALLBACK_CORE = ("eclipse-zenoh", "numpy", "pydantic", "msgpack", "typer", "packaging")

@@ -20,9 +20,9 @@ import typer
 from typer.testing import CliRunner
 
 from doctor import checks, machine
-from doctor.checks import Check, Requirement
+from doctor.checks import Requirement
 from doctor.cli import register
-from swarm.checks import CheckContext
+from swarm.checks import Check, CheckContext
 
 SWARM = """
 name = "lab"
