@@ -40,19 +40,13 @@ def status_kib(pid: int, field: str) -> int | None:
     return None
 
 
-def agent_pids() -> list[int]:
-    """Every `python -m swarm agent` on this machine whose parent is one of our sims."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            argv = (entry / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if b"-m" in argv and b"swarm" in argv and b"agent" in argv:
-            found.append(int(entry.name))
-    return found
+def is_agent(pid: int) -> bool:
+    """Whether the process runs `python -m swarm agent`."""
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return False
+    return b"-m" in argv and b"swarm" in argv and b"agent" in argv
 
 
 def children_of(parent: int) -> set[int]:
@@ -77,7 +71,7 @@ def running(robots: int, duration: float, out: Path) -> list[tuple[int, int]]:
         while len(agents) < robots:
             if sim.poll() is not None or time.monotonic() > deadline:
                 raise SystemExit(f"swarm sim ended or stalled before its {robots} agents ran")
-            agents = [p for p in agent_pids() if p in children_of(sim.pid)]
+            agents = [p for p in children_of(sim.pid) if is_agent(p)]
             time.sleep(0.2)
         # Half the run: past start-up and the gathering, while every agent drives.
         time.sleep(duration / 2)
