@@ -89,10 +89,10 @@ def ring_lattice(n: int, k: int) -> list[tuple[int, int]]:
     return sorted((a, b) for a, b in edges if a != b)
 
 
-def _bridged(points: FloatArray, edges: set[tuple[int, int]]) -> list[tuple[int, int]]:
-    """Add the shortest edge between two components until the graph is connected."""
-    n = len(points)
-    dist = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
+def _bridged(dist: FloatArray, edges: set[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Add the shortest edge between two components until the graph is connected; `dist` is
+    the n x n matrix of distances between the nodes."""
+    n = len(dist)
     while True:
         comp = np.full(n, -1)
         a = adjacency(n, edges)
@@ -123,7 +123,7 @@ def k_nearest(points: FloatArray, k: int) -> list[tuple[int, int]]:
     np.fill_diagonal(dist, np.inf)
     nearest = np.argsort(dist, axis=1, kind="stable")[:, : min(k, n - 1)]
     edges = {(min(i, int(j)), max(i, int(j))) for i in range(n) for j in nearest[i]}
-    return _bridged(pts, edges)
+    return _bridged(dist, edges)
 
 
 def delaunay(points: FloatArray) -> list[tuple[int, int]]:
