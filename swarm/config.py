@@ -244,7 +244,8 @@ class PolygonObstacle(_Section):
 class ArenaSection(_Section):
     """The floor the robots may use, in metres in the mocap frame, and its static obstacles.
 
-    The agent enforces the bounds as a geofence; navigation plans around the obstacles.
+    The agent's envelope enforces the bounds as a geofence; the simulated world and the
+    planners treat the walls and obstacles as solid.
     """
 
     x_min: float
@@ -321,7 +322,7 @@ class SwarmConfig(_Section):
     safety: SafetySection = SafetySection()
     leader: LeaderSection = LeaderSection()
     world: WorldSection = WorldSection()
-    # No arena means no geofence and no static obstacles (the sim supplies its own default).
+    # No arena: no bounds and no static obstacles.
     arena: ArenaSection | None = None
     envelope: EnvelopeSection = EnvelopeSection()
 
