@@ -12,6 +12,7 @@ and obstacle contacts. Target (issue 13): A* on a 10 m x 10 m map at 5 cm in <= 
 from __future__ import annotations
 
 import math
+import argparse
 import os
 import platform
 import sys
@@ -451,6 +452,10 @@ def report(outcomes: list[Outcome], load_avg: tuple[float, float, float]) -> str
 
 
 def main() -> None:
+    argparse.ArgumentParser(
+        description="The navigation scenarios of bench/scenarios/nav-*.toml; writes "
+        "bench/results/navigation.md and a figure per scenario."
+    ).parse_args()
     load_avg = os.getloadavg()
     outcomes: list[Outcome] = []
     outcomes.append(run_quintic(load("nav-quintic")))

@@ -52,6 +52,8 @@ BENCHES = (
         "formations.md, formations/ (--quick: runs/bench-quick/)",
         ("--out", str(RESULTS)),
     ),
+    Bench("navigation", _script("navigation"), (), "navigation.md, navigation/"),
+    Bench("recording", _script("recording"), ("--duration", "20"), "recording.md"),
     Bench("faults", _script("faults"), ("--quick",), "faults.md"),
 )
 
