@@ -11,8 +11,8 @@ and obstacle contacts. Target (issue 13): A* on a 10 m x 10 m map at 5 cm in <= 
 
 from __future__ import annotations
 
-import math
 import argparse
+import math
 import os
 import platform
 import sys
