@@ -9,6 +9,7 @@ through the bus like any publisher: do not replay into a swarm that is running.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -100,7 +101,8 @@ async def replay(
     span = (last_ns - first_ns) * 1e-9
     window = (span if to_s is None else min(to_s, span)) - (from_s or 0.0)
     progress = Progress(f"replay {path.name} x{speed:g}", window) if show_progress else None
-    bus = await open_bus(profile)
+    # A replay reproduces the recording, so it waits for room rather than drop a sample.
+    bus = await open_bus(dataclasses.replace(profile, lossless=True))
     try:
         return await replay_into(bus, path, stop, speed, from_s, to_s, progress)
     finally:

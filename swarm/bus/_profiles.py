@@ -29,6 +29,10 @@ class BusProfile:
     # process that publishes bursts (a frame of poses, then one put per robot) is
     # faster with it off, as Zenoh then batches the burst into fewer writes.
     express: bool = True
+    # Lossless: a put waits for room in a full queue instead of dropping the sample. Control
+    # traffic must drop (the newest pose matters, a stale one in a queue does harm); a
+    # replay or a test that counts every sample must not.
+    lossless: bool = False
     # (key, Hz): samples of `key` reach this process at most that often; Zenoh drops the
     # rest before they reach Python (its ingress downsampling, one rule per key).
     downsample: tuple[tuple[str, float], ...] = ()

@@ -122,9 +122,18 @@ class _ZSub:
 class ZenohBus:
     """A Zenoh session whose handlers run on the asyncio loop that opened it."""
 
-    def __init__(self, session: Any, loop: asyncio.AbstractEventLoop, express: bool = True) -> None:
+    def __init__(
+        self,
+        session: Any,
+        loop: asyncio.AbstractEventLoop,
+        express: bool = True,
+        lossless: bool = False,
+    ) -> None:
         self.session = session
         self.express = express
+        self._congestion = (
+            zenoh.CongestionControl.BLOCK if lossless else zenoh.CongestionControl.DROP
+        )
         self._inbox = _Inbox(loop)
         self._publishers: dict[str, Any] = {}
         self._closeables: list[_ZSub] = []
@@ -136,7 +145,9 @@ class ZenohBus:
     def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self.session.declare_publisher(key, express=self.express)
+            pub = self.session.declare_publisher(
+                key, express=self.express, congestion_control=self._congestion
+            )
             self._publishers[key] = pub
         if attachment is None:
             pub.put(payload)
@@ -192,7 +203,7 @@ async def open_bus(profile: BusProfile) -> ZenohBus:
     """Open a session for this profile without blocking the loop while it connects."""
     loop = asyncio.get_running_loop()
     session = await loop.run_in_executor(None, zenoh.open, zenoh_config(profile))
-    return ZenohBus(session, loop, profile.express)
+    return ZenohBus(session, loop, profile.express, profile.lossless)
 
 
 def run_router(profile: BusProfile, stop: threading.Event) -> None:

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import threading
 import time
-from typing import Any
 
 import pytest
-import zenoh
 
-from swarm.bus import BusProfile, ZenohBus, open_bus
+from swarm.bus import BusProfile, open_bus
 
 pytestmark = pytest.mark.integration
 
@@ -23,20 +22,19 @@ async def _wait(cond, timeout: float = 10.0) -> None:  # type: ignore[no-untyped
         await asyncio.sleep(0.01)
 
 
-def _lossless(bus: ZenohBus, key: str) -> Any:
-    """A publisher that blocks instead of dropping when a transmission queue is full.
+def _lossless(port: int) -> BusProfile:
+    """A client whose puts wait for room instead of dropping (`BusProfile.lossless`).
 
-    The bus publishes with Zenoh's default congestion control, which drops a sample when a
-    queue stays full for a moment; on a loaded machine that loses samples of a burst (seen:
-    2 of 200 delivered). Dropping stale poses is right for the product; a test that counts
-    every sample of a burst, or waits for its last one, publishes through this instead.
+    The bus drops a sample when a transmission queue stays full for a moment; on a loaded
+    machine that loses samples of a burst. Right for poses; a test that counts every sample
+    of a burst, or waits for its last one, publishes losslessly instead.
     """
-    return bus.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+    return dataclasses.replace(BusProfile.local(port), lossless=True)
 
 
 def test_pubsub_and_liveliness_over_a_router(router_port: int) -> None:
     async def main() -> None:
-        a = await open_bus(BusProfile.local(router_port))
+        a = await open_bus(_lossless(router_port))
         b = await open_bus(BusProfile.local(router_port))
         got: list[tuple[str, bytes, int]] = []
         members: dict[str, bool] = {}
@@ -49,9 +47,8 @@ def test_pubsub_and_liveliness_over_a_router(router_port: int) -> None:
         warm: list[bytes] = []
         b.subscribe("warm", lambda k, p: warm.append(p))
         await _wait(lambda: (a.put("warm", b"w") or True) and bool(warm))
-        pubs = [_lossless(a, f"t/{k}") for k in range(3)]
         for i in range(100):
-            pubs[i % 3].put(bytes([i]))
+            a.put(f"t/{i % 3}", bytes([i]))
         await _wait(lambda: len(got) == 100)
         assert {g[2] for g in got} == {threading.get_ident()}, "handlers must run on the loop"
         assert [g[1][0] for g in got] == list(range(100))
@@ -65,7 +62,7 @@ def test_pubsub_and_liveliness_over_a_router(router_port: int) -> None:
 
 def test_a_downsampled_key_is_thinned_before_it_reaches_python(router_port: int) -> None:
     async def main() -> None:
-        a = await open_bus(BusProfile.local(router_port))
+        a = await open_bus(_lossless(router_port))
         b = await open_bus(
             BusProfile(connect=(f"tcp/127.0.0.1:{router_port}",), downsample=(("d/other", 10.0),))
         )
@@ -74,11 +71,10 @@ def test_a_downsampled_key_is_thinned_before_it_reaches_python(router_port: int)
         b.subscribe("d/mine", lambda k, p: mine.append(p))
         b.subscribe("d/other", lambda k, p: other.append(p))
         await _wait(lambda: (a.put("d/mine", b"warm") or True) and bool(mine))
-        mine_pub, other_pub = _lossless(a, "d/mine"), _lossless(a, "d/other")
         start = time.monotonic()
         for i in range(100):  # 100 Hz for about a second
-            mine_pub.put(bytes([i]))
-            other_pub.put(bytes([i]))
+            a.put("d/mine", bytes([i]))
+            a.put("d/other", bytes([i]))
             await asyncio.sleep(0.01)
         await _wait(lambda: len([p for p in mine if p != b"warm"]) == 100)
         spent = time.monotonic() - start
@@ -114,16 +110,15 @@ def test_a_latest_subscriber_that_fell_behind_skips_to_the_newest_sample(
     router_port: int,
 ) -> None:
     async def main() -> None:
-        a = await open_bus(BusProfile.local(router_port))
+        a = await open_bus(_lossless(router_port))
         b = await open_bus(BusProfile.local(router_port))
         newest: list[bytes] = []
         b.subscribe("p/*", lambda k, p: newest.append(p), latest=True)
         await _wait(lambda: (a.put("p/warm", b"w") or True) and b"w" in newest)
-        burst = _lossless(a, "p/1")  # the newest sample must arrive, whatever the load
         # The loop stays blocked (no await) until Zenoh's thread has handed over the whole
         # burst: a latest subscriber must then get one delivery, the newest, not a backlog.
         for i in range(200):
-            burst.put(b"%d" % i)
+            a.put("p/1", b"%d" % i)  # lossless: the newest must arrive, whatever the load
         deadline = time.monotonic() + 10
         while b"199" not in b._inbox.pending_latest():
             assert time.monotonic() < deadline, "the burst never reached the inbox"
@@ -131,7 +126,6 @@ def test_a_latest_subscriber_that_fell_behind_skips_to_the_newest_sample(
         await _wait(lambda: newest[-1] == b"199")
         assert [p for p in newest if p != b"w"] == [b"199"]
         assert b.replaced >= 199  # (warm-up samples may have been replaced too)
-        burst.undeclare()
         await a.close()
         await b.close()
 
