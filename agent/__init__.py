@@ -3,7 +3,8 @@
 Pure layers (numpy only, no I/O, no asyncio, no Zenoh): `consensus` (the formation-state
 estimator, report eqs. 3.35/3.36), `formation` (targets, eq. 3.37 with a scale), `tracking`
 (move-to-pose eq. 3.9 and a feed-forward trajectory tracker, wheel saturation, acceleration
-limits). `runtime` wires them to the bus and a driver at a fixed rate; `cli` is its command.
+limits). `runtime` wires them to the bus and a driver at a fixed rate, its message handlers in
+`inputs`; `cli` is its command.
 
 May import: `swarm`, and `tb3_driver` for its `Driver` interface and factory lookup.
 """

@@ -1,8 +1,9 @@
 """The agent process: wires the pure estimator, targets and tracker to the bus and a driver.
 
-Every input is decoded and checked when it arrives (on the loop, handed over by the bus),
-stored with its local receive time, and only read at the next tick: the tick never waits
-for I/O. Rejected payloads and stale or replayed messages are counted in status. Ages are
+Every input is decoded and checked when it arrives (on the loop, handed over by the bus;
+the handlers are `agent.inputs`), stored with its local receive time, and only read at the
+next tick: the tick never waits for I/O. Rejected payloads and stale or replayed messages
+are counted in status. Ages are
 measured on this machine's monotonic clock from receipt, so no clock sync between robots is
 needed for control (message stamps are wall-clock, for logs and metrics).
 """
@@ -12,8 +13,6 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from dataclasses import dataclass
-from typing import TypeVar
 
 import numpy as np
 
@@ -22,7 +21,7 @@ from agent.deadlock import DeadlockState, steer
 from agent.envelope import Envelope, Refusals, finite_command
 from agent.estimator import FilterConfig, PoseFilter
 from agent.formation import frame_for, target
-from agent.membership import informed_set
+from agent.inputs import AgentInputs, Counters, Received
 from agent.safety import MotionTracker, Other, SafetyParams, check_params, safe_command
 from agent.tracking import MoveToPoseGains, TrackerState, TrackGains, limit, move_to_pose, track
 from swarm.bus import Bus
@@ -31,48 +30,20 @@ from swarm.freshness import Freshness, FreshnessRules, new_epoch
 from swarm.geometry import saturate_wheels
 from swarm.protocol import (
     AgentState,
-    Formation,
     Keys,
     LeaderState,
-    Message,
     Pose,
-    PoseFrame,
-    ProtocolError,
     Status,
-    decode,
     encode,
 )
 from swarm.ticker import Ticker, wall_clock_at
 from tb3_driver.base import Driver
 
 STATUS_PERIOD_S = 0.5
-FRAMES_SEEN_MAX = 256
-# A configured robot never seen alive this long after start counts as gone (for failover).
-MEMBERSHIP_GRACE_S = 5.0
 LEADER_STOP_S = 2.0  # a silent leader's reference slows to rest over this long
-M = TypeVar("M", bound=Message)
 
 
-@dataclass
-class Received:
-    message: Message
-    at: float  # loop time of receipt
-
-
-@dataclass
-class Counters:
-    rejected: int = 0
-    stale: int = 0
-    spoofed: int = 0
-    failovers: int = 0
-    safety_modified: int = 0
-    safety_escapes: int = 0
-    safety_relaxed: int = 0
-    neighbour_clipped: int = 0
-    geofence_stops: int = 0
-
-
-class AgentRuntime:
+class AgentRuntime(AgentInputs):
     def __init__(self, bus: Bus, config: SwarmConfig, robot: str, driver: Driver) -> None:
         self.bus = bus
         self.cfg = config
@@ -142,177 +113,6 @@ class AgentRuntime:
         self.counters = Counters()
         self._next_status = 0.0
         self._loop: asyncio.AbstractEventLoop | None = None
-
-    # ---- inputs (run on the loop, one message at a time) ----
-
-    def _now(self) -> float:
-        assert self._loop is not None
-        return self._loop.time()
-
-    def _decode(self, key: str, payload: bytes, kind: type[M]) -> M | None:
-        try:
-            return decode(payload, kind)
-        except ProtocolError:
-            self.counters.rejected += 1
-            return None
-
-    def on_pose(self, key: str, payload: bytes) -> None:
-        """Our own pose, on its per-robot key: it feeds the filter."""
-        msg = self._decode(key, payload, Pose)
-        if msg is None:
-            return
-        if msg.robot != self.keys.last_chunk(key) or msg.robot != self.robot:
-            self.counters.spoofed += 1
-            return
-        if msg.valid:
-            self._take_pose(key, msg)
-
-    def on_frame(self, key: str, payload: bytes) -> None:
-        """A whole frame: every other robot for the safety filter, and our own pose too."""
-        msg = self._decode(key, payload, PoseFrame)
-        if msg is None:
-            return
-        if msg.source != self.keys.last_chunk(key):
-            self.counters.spoofed += 1
-            return
-        self._frame_at = self._now()
-        names = self.cfg.robot_names
-        for who, (x, y, yaw) in msg.poses.items():
-            if who not in names:
-                self.counters.spoofed += 1
-                continue
-            if who == self.robot and msg.frame == 0:
-                continue  # unnumbered: not told apart from the per-robot copy, taken instead
-            # The frame was validated as a whole: its entries need no second validation.
-            pose = Pose.model_construct(
-                robot=who, x=x, y=y, yaw=yaw, stamp=msg.stamp, frame=msg.frame, valid=True
-            )
-            self._take_pose(key, pose)
-
-    def _take_pose(self, key: str, msg: Pose) -> None:
-        who = msg.robot
-        now = self._now()
-        absurd = self.envelope.check_pose(msg.x, msg.y)
-        if absurd is not None:
-            if who == self.robot:
-                self.refusals.refuse("pose", absurd, now)
-            else:
-                self.refusals.count(absurd)
-            return
-        fresh_s = self.cfg.timeouts.pose_s
-        if msg.frame > 0:
-            # Not newer than the last one taken from this key, which is still fresh: a
-            # replay. A source that restarted its numbering is followed once that is stale.
-            seen = self._frames_seen.get((key, who))
-            if seen is not None and msg.frame <= seen[0] and now - seen[1] < fresh_s:
-                self.counters.stale += 1
-                return
-            if len(self._frames_seen) > FRAMES_SEEN_MAX:  # spoofed source names: stay bounded
-                self._frames_seen = {
-                    k: v for k, v in self._frames_seen.items() if now - v[1] < fresh_s
-                }
-            self._frames_seen[(key, who)] = (msg.frame, now)
-        old = self.pose if who == self.robot else self.others.get(who)
-        if (
-            old is not None
-            and isinstance(old.message, Pose)
-            and 0 < msg.frame <= old.message.frame
-            and now - old.at < fresh_s
-        ):
-            return  # this frame came first by the other key: nothing new
-        if who != self.robot:
-            self.others[who] = Received(msg, now)
-            self.motion.observe(who, msg.x, msg.y, msg.yaw, now)
-            return
-        self.pose = Received(msg, now)
-        self.refusals.accept("pose")
-        # The pose was taken `latency` ago (source stamp, bounded: clocks may differ).
-        latency = min(max(time.time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
-        self.pose_filter.update(msg.x, msg.y, msg.yaw, now - latency)
-
-    def on_state(self, key: str, payload: bytes) -> None:
-        msg = self._decode(key, payload, AgentState)
-        if msg is None:
-            return
-        who = self.keys.last_chunk(key)
-        if msg.robot != who or who not in self.neighbours:
-            self.counters.spoofed += 1
-            return
-        if self.freshness.check(who, msg.epoch, msg.seq, self._now(), time.time_ns()):
-            self.counters.stale += 1
-            return
-        absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel, neighbour=True)
-        if absurd is not None:
-            # Counted, never a reason to stop: the other neighbours and the leader carry on.
-            self.refusals.count(absurd)
-            return
-        self.states[who] = Received(msg, self._now())
-
-    def on_leader(self, key: str, payload: bytes) -> None:
-        msg = self._decode(key, payload, LeaderState)
-        if msg is None:
-            return
-        if self.freshness.check("leader", msg.epoch, msg.seq, self._now(), time.time_ns()):
-            self.counters.stale += 1
-            return
-        absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel)
-        if absurd is not None:
-            self.refusals.refuse("leader", absurd, self._now())
-            return
-        self.refusals.accept("leader")
-        self.leader = Received(msg, self._now())
-
-    def on_formation(self, key: str, payload: bytes) -> None:
-        msg = self._decode(key, payload, Formation)
-        if msg is None:
-            return
-        if (msg.epoch, msg.version) == (self.formation_epoch, self.formation_version):
-            return  # the periodic republication of the template we hold
-        # A template never goes back: an older version, or one of an older leader session.
-        if self.freshness.check(
-            "leader formation", msg.epoch, msg.version, self._now(), time.time_ns()
-        ):
-            self.counters.stale += 1
-            return
-        offset = msg.offsets.get(self.robot)
-        if offset is None:
-            return
-        absurd = self.envelope.check_offset(offset)
-        if absurd is not None:
-            self.refusals.refuse("formation", absurd, self._now())
-            return
-        self.refusals.accept("formation")
-        self.offset = np.array(offset, dtype=np.float64)
-        self.start_frame = msg.start
-        self.formation_version = msg.version
-        self.formation_epoch = msg.epoch
-
-    def on_alive(self, key: str, alive: bool) -> None:
-        who = self.keys.last_chunk(key)
-        if alive:
-            self.alive.add(who)
-            self.seen.add(who)
-            self.departed.discard(who)
-        else:
-            self.alive.discard(who)
-            self.departed.add(who)
-            self.states.pop(who, None)
-        self._update_informed()
-
-    def _update_informed(self) -> None:
-        names = self.cfg.robot_names
-        gone = set(self.departed)
-        assert self._started_at is not None
-        if self._now() - self._started_at > MEMBERSHIP_GRACE_S:
-            gone |= set(names) - self.seen
-        gone.discard(self.robot)
-        alive = [n for n in names if n not in gone]
-        now_informed = self.robot in informed_set(
-            names, self.cfg.adjacency, self.cfg.graph.informed, alive
-        )
-        if now_informed != self.informed:
-            self.informed = now_informed
-            self.counters.failovers += 1
 
     # ---- the control tick ----
 
