@@ -19,8 +19,10 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import pytest
 
@@ -52,24 +54,25 @@ def gen_acl() -> ModuleType:
     return mod
 
 
-@pytest.fixture(scope="module")
-def secure(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, int]]:
-    root = tmp_path_factory.mktemp("tls")
-    certs = root / "certs"
+def make_certs(certs: Path, *members: str) -> None:
     subprocess.run(
-        ["bash", str(ZENOH / "gen_certs.sh"), str(certs), "IP:127.0.0.1", *MEMBERS],
+        ["bash", str(ZENOH / "gen_certs.sh"), str(certs), "IP:127.0.0.1", *members],
         check=True,
         capture_output=True,
         timeout=60,
     )
-    swarm = root / "swarm.toml"
-    swarm.write_text(
+
+
+def write_swarm_file(path: Path) -> Path:
+    path.write_text(
         'name = "lab"\n'
         + "".join(f'[[robots]]\nname = "{r}"\n' for r in ROBOTS)
         + '[graph]\nedges = [["tb3_1", "tb3_2"]]\ninformed = ["tb3_1"]\n'
     )
-    port = free_port()
-    out = root / "secure"
+    return path
+
+
+def write_configs(swarm: Path, out: Path, certs: Path, port: int) -> None:
     code = gen_acl().main(
         [
             "--config",
@@ -87,26 +90,42 @@ def secure(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, int
         ]
     )
     assert code == 0
-    router_log = (out / "router.log").open("w")
-    router = subprocess.Popen(
-        [sys.executable, "-m", "swarm", "router", "--config", str(out / "router.json5")],
-        stdout=router_log,
-        stderr=subprocess.STDOUT,
-    )
-    try:
-        deadline = time.monotonic() + 20
-        while True:
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            assert router.poll() is None, (out / "router.log").read_text()
-            assert time.monotonic() < deadline, "the TLS router did not listen"
-            time.sleep(0.05)
+
+
+@contextmanager
+def router_running(config: Path, port: int, log: Path) -> Iterator[None]:
+    """`swarm router --config CONFIG`, until it listens on 127.0.0.1:PORT; stopped after."""
+    with log.open("w") as router_log:
+        router = subprocess.Popen(
+            [sys.executable, "-m", "swarm", "router", "--config", str(config)],
+            stdout=router_log,
+            stderr=subprocess.STDOUT,
+        )
+        try:
+            deadline = time.monotonic() + 20
+            while True:
+                with socket.socket() as s:
+                    if s.connect_ex(("127.0.0.1", port)) == 0:
+                        break
+                assert router.poll() is None, log.read_text()
+                assert time.monotonic() < deadline, "the TLS router did not listen"
+                time.sleep(0.05)
+            yield
+        finally:
+            router.terminate()
+            router.wait(10)
+
+
+@pytest.fixture(scope="module")
+def secure(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, int]]:
+    root = tmp_path_factory.mktemp("tls")
+    certs = root / "certs"
+    make_certs(certs, *MEMBERS)
+    port = free_port()
+    out = root / "secure"
+    write_configs(write_swarm_file(root / "swarm.toml"), out, certs, port)
+    with router_running(out / "router.json5", port, out / "router.log"):
         yield out, port
-    finally:
-        router.terminate()
-        router.wait(10)
-        router_log.close()
 
 
 def profile(out: Path, member: str) -> BusProfile:
@@ -244,3 +263,124 @@ def test_a_client_without_a_certificate_is_refused(
     with pytest.raises(Exception, match=r"(?i)unable to connect|fail|error"):
         asyncio.run(main())
     wait_for_log(out, r"zenoh_link_tls.*(no certificates|certificate)")
+
+
+def test_a_robot_cannot_command_another_nor_speak_for_the_leader_nor_use_wildcards(
+    secure: tuple[Path, int],
+) -> None:
+    out, _ = secure
+
+    async def main() -> None:
+        t1, t2 = await open_bus(profile(out, "tb3_1")), await open_bus(profile(out, "tb3_2"))
+        leader = await open_bus(profile(out, "leader"))
+        try:
+            # What tb3_2 hears of the swarm: a wildcard put would reach it here.
+            got: list[str] = []
+            t2.subscribe("swarm/lab/**", lambda k, p: got.append(k))
+            await publish_until(t1, "swarm/lab/state/tb3_1", got, "tb3_1's own state")
+            for key in (
+                "swarm/lab/cmd/tb3_2",  # drive another robot (the sim back end's commands)
+                "swarm/lab/leader/formation",  # move the whole formation
+                "swarm/lab/leader/state",
+                # Wildcards that include keys tb3_1 may write and keys it may not:
+                "swarm/lab/**",
+                "swarm/lab/state/*",
+                "swarm/lab/cmd/*",
+                "swarm/lab/*/tb3_2",
+                "swarm/*/cmd/tb3_2",
+                "**",
+            ):
+                t1.put(key, b"spoof")
+            await publish_until(t1, "swarm/lab/cmd/tb3_1", got, "tb3_1's sentinel")
+            assert set(got) == {"swarm/lab/state/tb3_1", "swarm/lab/cmd/tb3_1"}, got
+            # The keys themselves are deliverable: the leader's own formation arrives.
+            await publish_until(leader, "swarm/lab/leader/formation", got, "the formation")
+        finally:
+            for b in (t1, t2, leader):
+                await b.close()
+
+    asyncio.run(main())
+    wait_for_log(out, r"CertCommonName\(tb3_1\).*unauthorized to Put.*swarm/lab/cmd/tb3_2")
+    wait_for_log(out, r"CertCommonName\(tb3_1\).*unauthorized to Put.*swarm/lab/\*\*")
+
+
+def client_conf(out: Path, member: str) -> dict[str, Any]:
+    """A generated config as a dict (`member` "router" for the router's)."""
+    name = "router.json5" if member == "router" else f"client-{member}.json5"
+    text = (out / name).read_text()
+    conf: dict[str, Any] = json.loads(
+        "\n".join(line for line in text.splitlines() if not line.startswith("//"))
+    )
+    return conf
+
+
+def failing_fast(path: Path, conf: dict[str, Any]) -> BusProfile:
+    path.write_text(json.dumps(conf))
+    return BusProfile(
+        config_file=path,
+        extra={"connect/timeout_ms": "3000", "connect/exit_on_failure": "true"},
+    )
+
+
+def connects(bus_profile: BusProfile) -> bool:
+    async def main() -> None:
+        bus = await open_bus(bus_profile)
+        await bus.close()
+
+    try:
+        asyncio.run(main())
+    except Exception as exc:  # zenoh's error type is not importable outside swarm.bus
+        assert re.search(r"(?i)unable to connect|fail|error", str(exc)), exc
+        return False
+    return True
+
+
+@pytest.fixture(scope="module")
+def rogue(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, Path, int]]:
+    """Another authority's certificates (same names) and a router of its own, a MITM.
+
+    The man in the middle asks no client certificate and has no access rules: it takes
+    anyone, so a robot that does not reach it can only have refused the router itself.
+    """
+    root = tmp_path_factory.mktemp("rogue")
+    certs = root / "certs"
+    make_certs(certs, *MEMBERS)
+    port = free_port()
+    out = root / "configs"
+    write_configs(write_swarm_file(root / "swarm.toml"), out, certs, port)
+    conf = client_conf(out, "router")
+    conf["transport"]["link"]["tls"]["enable_mtls"] = False
+    del conf["access_control"]
+    (out / "router.json5").write_text(json.dumps(conf))
+    with router_running(out / "router.json5", port, out / "router.log"):
+        yield certs, out, port
+
+
+def test_a_client_certificate_from_a_rogue_authority_is_refused(
+    secure: tuple[Path, int], rogue: tuple[Path, Path, int], tmp_path: Path
+) -> None:
+    out, _ = secure
+    rogue_certs, _, _ = rogue
+    conf = client_conf(out, "tb3_1")
+    tls = conf["transport"]["link"]["tls"]
+    # Named tb3_1 like the genuine one, signed by another CA; the router's CA is trusted.
+    tls["connect_certificate"] = str(rogue_certs / "tb3_1.pem")
+    tls["connect_private_key"] = str(rogue_certs / "tb3_1.key")
+    assert not connects(failing_fast(tmp_path / "rogue-client.json5", conf))
+    wait_for_log(out, r"zenoh_link_tls.*(UnknownIssuer|BadSignature|invalid peer certificate)")
+
+
+def test_a_robot_refuses_a_router_it_cannot_verify(
+    secure: tuple[Path, int], rogue: tuple[Path, Path, int], tmp_path: Path
+) -> None:
+    out, _ = secure
+    rogue_certs, _, rogue_port = rogue
+    # The genuine robot's config pointed at the man in the middle (same address, name and
+    # member names, another authority): the robot verifies the router and refuses it.
+    conf = client_conf(out, "tb3_1")
+    conf["connect"]["endpoints"] = [f"tls/127.0.0.1:{rogue_port}"]
+    assert not connects(failing_fast(tmp_path / "to-mitm.json5", conf))
+    # The same config, trusting the rogue authority instead, connects: the root the robot
+    # verifies the router against is the only difference, so that is what refused it.
+    conf["transport"]["link"]["tls"]["root_ca_certificate"] = str(rogue_certs / "ca.pem")
+    assert connects(failing_fast(tmp_path / "trusting-mitm.json5", conf))
