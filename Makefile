@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= runs/demo
 
-.PHONY: demo test lint typecheck check bench clean
+.PHONY: demo test lint typecheck check bench clean secure
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,13 @@ lint: $(STAMP)
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
+
+# Certificates and per-member access rules for a swarm file (docs/security.md).
+secure: $(STAMP)
+	@if [ -z "$(CONFIG)" ] || [ -z "$(ROUTER_HOST)" ] || [ "$(origin OUT)" != "command line" ]; then \
+	  echo "usage: make secure CONFIG=swarm.toml OUT=DIR ROUTER_HOST=mocap-pc.local" >&2; exit 2; fi
+	$(BIN)/python deploy/zenoh/secure_init.py --config $(CONFIG) --out $(OUT) \
+	  --router-host $(ROUTER_HOST)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py
