@@ -10,6 +10,7 @@ from __future__ import annotations
 import socket
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
 
 from packaging.requirements import InvalidRequirement
@@ -20,7 +21,7 @@ from packaging.version import InvalidVersion
 
 from swarm.checks import Check, Verdict
 
-__all__ = ["Check", "Endpoint", "Requirement", "Verdict"]
+__all__ = ["CertFacts", "Check", "Endpoint", "Requirement", "Verdict"]
 
 DISTRIBUTION = "swarm-formation"
 CLOCK_WARN_S = 0.05
@@ -278,3 +279,134 @@ def format_report(checks: Sequence[Check]) -> str:
 
 def exit_code(checks: Sequence[Check]) -> int:
     return 1 if any(c.status == "FAIL" for c in checks) else 0
+
+
+# ---- a TLS bus given as a Zenoh config file ----
+
+TLS_FILES = {
+    "root_ca_certificate": "CA certificate",
+    "connect_certificate": "client certificate",
+    "connect_private_key": "client key",
+}
+CERT_WARN_DAYS = 30
+REGENERATE = (
+    "make the certificates again with deploy/zenoh/secure_init.py (or gen_certs.sh) and copy "
+    "this member's ca.pem, NAME.pem and NAME.key to the paths the config names"
+)
+
+
+@dataclass(frozen=True)
+class CertFacts:
+    """What was read from the client certificate; None where it could not be judged."""
+
+    common_name: str | None
+    not_before: datetime
+    not_after: datetime
+    signed_by_ca: bool | None
+    matches_key: bool | None
+
+
+def check_tls_section(file: Path, tls: Mapping[str, object] | None, error: str | None) -> Check:
+    """Whether the config file sets up a mutual-TLS client at all."""
+    name = "tls config"
+    if error is not None:
+        return Check(name, "FAIL", f"{file}: {error}", "fix the file (it must be JSON5)")
+    missing = [k for k in TLS_FILES if not (tls or {}).get(k)]
+    if missing:
+        return Check(
+            name,
+            "FAIL",
+            f"{file} sets no transport/link/tls/{', '.join(missing)}",
+            "use the client config deploy/zenoh/secure_init.py wrote for this member",
+        )
+    if not (tls or {}).get("enable_mtls"):
+        return Check(
+            name,
+            "FAIL",
+            f"{file}: enable_mtls is off, so the client presents no certificate",
+            "set transport/link/tls/enable_mtls to true",
+        )
+    return Check(name, "OK", f"{file}: mutual TLS with {len(TLS_FILES)} files named")
+
+
+def check_tls_file(role: str, path: str, error: str | None) -> Check:
+    """One file the config names: `error` from reading it, None when it was read."""
+    if error is None:
+        return Check(role, "OK", f"{path} is readable")
+    return Check(role, "FAIL", f"{path}: {error}", REGENERATE)
+
+
+def check_certificate(facts: CertFacts, now: datetime, robot: str | None) -> list[Check]:
+    """The client certificate: its key, its issuer, its dates and its name."""
+    out = []
+    if facts.matches_key is False:
+        out.append(
+            Check(
+                "cert and key",
+                "FAIL",
+                "the client key is not the certificate's key: the router will refuse it",
+                REGENERATE,
+            )
+        )
+    elif facts.matches_key:
+        out.append(Check("cert and key", "OK", "the client key belongs to the certificate"))
+    if facts.signed_by_ca is False:
+        out.append(
+            Check(
+                "cert issuer",
+                "FAIL",
+                "the client certificate is not signed by the configured CA: the router refuses it",
+                REGENERATE,
+            )
+        )
+    elif facts.signed_by_ca:
+        out.append(Check("cert issuer", "OK", "the client certificate is signed by the CA"))
+    until = facts.not_after.strftime("%Y-%m-%d %H:%M UTC")
+    if now < facts.not_before:
+        out.append(
+            Check(
+                "cert validity",
+                "FAIL",
+                f"not valid before {facts.not_before:%Y-%m-%d %H:%M} UTC",
+                "check this machine's clock (timedatectl), or make the certificate again",
+            )
+        )
+    elif now > facts.not_after:
+        out.append(Check("cert validity", "FAIL", f"expired on {until}", REGENERATE))
+    elif (facts.not_after - now).days < CERT_WARN_DAYS:
+        days = (facts.not_after - now).days
+        out.append(Check("cert validity", "WARN", f"expires in {days} days ({until})", REGENERATE))
+    else:
+        out.append(Check("cert validity", "OK", f"valid until {until}"))
+    if robot is not None:
+        if facts.common_name == robot:
+            out.append(Check("cert name", "OK", f"common name {robot!r}: its access rules apply"))
+        else:
+            out.append(
+                Check(
+                    "cert name",
+                    "FAIL",
+                    f"common name {facts.common_name!r}, not {robot!r}: the router gives "
+                    "this machine that member's access rules, not the robot's",
+                    "use this robot's own certificate and client config",
+                )
+            )
+    return out
+
+
+def check_tls_handshake(endpoint: str, error: str | None, refused: str | None) -> Check:
+    """A TLS handshake with the router: `error` when it failed (the router's certificate
+    included), `refused` when the router rejected our certificate after it."""
+    name = "tls handshake"
+    if error is not None:
+        return Check(
+            name,
+            "FAIL",
+            f"{endpoint}: {error}",
+            "if the router's certificate does not verify, this is not the swarm's router (or "
+            "its certificate does not name the address dialled): check the address, and that "
+            "ca.pem is the swarm's",
+        )
+    if refused is not None:
+        return Check(name, "FAIL", f"{endpoint}: the router refused our certificate ({refused})")
+    return Check(name, "OK", f"{endpoint}: the router's certificate verifies against the CA")

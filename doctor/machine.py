@@ -8,8 +8,10 @@ What is checked, in this order:
 - the back end's own checks, from the `swarm.doctor` entry point named like the driver
   (a serial port and its permissions, a DDS interface...); a back end without one has none;
 - each connect endpoint of `--bus`: a TCP connect with a short timeout, to that address
-  only. Endpoints inside a Zenoh config file are not read here (only `swarm.bus` parses
-  Zenoh configs), so that case is skipped with the reason;
+  only. A Zenoh config file with TLS (`doctor.tls`): the files it names exist and are
+  readable, the client certificate matches its key, is signed by the CA, is in its dates
+  and names the robot, and the router answers a TLS handshake with a certificate the CA
+  signed for the name dialled. A config file without TLS is skipped with the reason;
 - the clock offset to the other members, only with `--clock-window S`: the doctor listens
   to their status messages for S seconds and compares each message's stamp (the sender's
   wall clock) with this machine's clock on receipt. The smallest difference per member
@@ -48,6 +50,7 @@ from doctor.checks import (
     parse_endpoint,
     parse_requirements,
 )
+from doctor.tls import tls_checks, uses_tls
 from swarm.checks import CheckContext
 
 # The core dependencies, for a source tree run without the distribution installed.
@@ -167,7 +170,9 @@ def clock_checks(bus_spec: str, swarm: str, window_s: float, exclude: str | None
     return check_clock(delays, window_s)
 
 
-def endpoint_checks(bus: str, timeout_s: float) -> tuple[list[Check], bool]:
+def endpoint_checks(
+    bus: str, timeout_s: float, robot: str | None = None
+) -> tuple[list[Check], bool]:
     """The checks of --bus, and whether the bus may be joined (for the clock)."""
     from swarm.bus import BusProfile
 
@@ -177,6 +182,9 @@ def endpoint_checks(bus: str, timeout_s: float) -> tuple[list[Check], bool]:
     except ValueError as exc:
         return [Check(name, "FAIL", str(exc), "fix --bus")], False
     checks = []
+    if profile.config_file is not None and uses_tls(profile.config_file):
+        checks = tls_checks(profile.config_file, robot, timeout_s)
+        return checks, all(c.status != "FAIL" for c in checks)
     if profile.config_file is not None:
         checks.append(
             Check(
@@ -236,7 +244,7 @@ def run_checks(opts: DoctorOptions) -> list[Check]:
     if opts.bus is None:
         checks.append(Check("zenoh endpoint", "SKIP", "no --bus given (pass the agent's --bus)"))
     else:
-        found_bus, joinable = endpoint_checks(opts.bus, opts.timeout_s)
+        found_bus, joinable = endpoint_checks(opts.bus, opts.timeout_s, opts.robot)
         checks += found_bus
     if opts.bus is not None and joinable and opts.clock_window_s > 0:
         swarm = cfg.name if cfg is not None else "default"
