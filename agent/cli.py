@@ -1,4 +1,4 @@
-"""`swarm agent`: run one robot's controller."""
+"""`swarm agent`: run one robot's controller; `swarm goto`: send one robot to a pose."""
 
 from __future__ import annotations
 
@@ -107,5 +107,99 @@ def parse_freeze(text: str) -> tuple[float, float]:
     return t, s
 
 
+GOTO_HELP = """Send one robot of a running swarm to X Y [THETA] (metres, radians, mocap frame).
+
+The robot's agent plans around the arena's obstacles and every other robot, re-plans when
+its path is blocked, and holds the goal once there; `--cancel` (or a new formation)
+returns it to its formation slot. Exits 0 on arrival, 1 when the agent reports why it
+cannot (no path, stuck, blocked), 3 when the robot is not alive, 4 on timeout (the goal is
+then cancelled).
+"""
+
+
+def goto(
+    ctx: typer.Context,
+    config: Annotated[Path, typer.Option(help="The swarm file.")],
+    robot: Annotated[str, typer.Option(help="The robot to send.")],
+    to: Annotated[
+        tuple[float, float] | None,
+        typer.Option(help="X Y, optionally followed by THETA (the heading at the goal)."),
+    ] = None,
+    planner: Annotated[
+        str, typer.Option(help="astar (default), potential (field) or quintic (straight line).")
+    ] = "astar",
+    cancel: Annotated[
+        bool, typer.Option(help="Drop the robot's goal: it returns to its formation slot.")
+    ] = False,
+    timeout: Annotated[float, typer.Option(help="Give up (and cancel) after this (s).")] = 120.0,
+    bus: Annotated[str, typer.Option(help=BUS_HELP)] = DEFAULT_BUS,
+    insecure: Annotated[
+        bool, typer.Option(help="Accept a plain-text bus off loopback (no TLS).")
+    ] = False,
+) -> None:
+    from agent.goto import NOT_ALIVE, TIMED_OUT, Verdict, make_goal, send_goal
+
+    try:
+        cfg = load_config(config)
+        cfg.robot(robot)
+        if (to is None) == (not cancel) or (cancel and ctx.args):
+            raise ValueError("give either --to X Y [THETA] or --cancel")
+        if planner not in ("astar", "potential", "quintic"):
+            raise ValueError(f"--planner {planner!r}: expected astar, potential or quintic")
+        if len(ctx.args) > 1:
+            raise ValueError(f"--to takes X Y [THETA], got extra {ctx.args[1:]}")
+        theta = float(ctx.args[0]) if ctx.args else None
+        point = (to[0], to[1], theta) if to is not None else None
+        if point is not None and not all(math.isfinite(v) for v in point if v is not None):
+            raise ValueError("--to: coordinates must be finite")
+        if not timeout > 0:
+            raise ValueError("--timeout must be > 0")
+        goal = make_goal(robot, point, planner, cancel)
+        profile = parse_bus(bus)
+        require_secure(profile, insecure)
+    except (ConfigError, ValueError) as exc:
+        typer.echo(f"goto: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+    from swarm.bus import open_bus
+
+    async def main(stop: asyncio.Event) -> Verdict:
+        b = await open_bus(profile)
+        keys = Keys(cfg.name)
+        try:
+            run = asyncio.ensure_future(send_goal(b, keys, goal, timeout))
+            interrupted = asyncio.ensure_future(stop.wait())
+            await asyncio.wait([run, interrupted], return_when=asyncio.FIRST_COMPLETED)
+            if run.done():
+                verdict = run.result()
+            else:
+                run.cancel()
+                verdict = Verdict(TIMED_OUT, "interrupted")
+            interrupted.cancel()
+            if verdict.code == TIMED_OUT and not cancel:
+                # Nobody watches the robot any more: it must not carry on alone.
+                stop_goal = make_goal(robot, None, planner, True, goal.epoch)
+                stop_goal = stop_goal.model_copy(update={"seq": 2})
+                await send_goal(b, keys, stop_goal, 3.0, echo=False)
+            return verdict
+        finally:
+            await b.close()
+
+    result: list[Verdict] = []
+
+    async def collect(stop: asyncio.Event) -> None:
+        result.append(await main(stop))
+
+    run_until_signal(collect)
+    verdict = result[0] if result else Verdict(NOT_ALIVE, "no result")
+    typer.echo(f"goto {robot}: {verdict.message}", err=verdict.code != 0)
+    raise typer.Exit(verdict.code)
+
+
 def register(app: typer.Typer) -> None:
     app.command("agent")(agent)
+    app.command(
+        "goto",
+        help=GOTO_HELP,
+        context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    )(goto)

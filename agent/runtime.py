@@ -23,6 +23,7 @@ from agent.envelope import Envelope, Refusals, finite_command
 from agent.estimator import FilterConfig, PoseFilter
 from agent.formation import frame_for, target
 from agent.membership import informed_set
+from agent.navigate import GoalFollower
 from agent.safety import MotionTracker, Other, SafetyParams, check_params, safe_command
 from agent.tracking import MoveToPoseGains, TrackerState, TrackGains, limit, move_to_pose, track
 from swarm.bus import Bus
@@ -139,6 +140,7 @@ class AgentRuntime:
             )
         )
         self.formation_epoch = -1
+        self.goal = GoalFollower(config, robot)  # `swarm goto`: plans only once a goal comes
         self.counters = Counters()
         self._next_status = 0.0
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -462,6 +464,10 @@ class AgentRuntime:
             self._publish(now)
             return
         tgt = target(self.xi, self.xi_rate, self.xi_accel, self.offset)
+        seen = {w: r.message for w, r in self.others.items() if isinstance(r.message, Pose)}
+        around = {w: (m.x, m.y) for w, m in seen.items()}
+        formation = (self.formation_epoch, self.formation_version)
+        tgt = self.goal.step(now, pose, around, formation) or tgt  # a goal replaces the slot
         self.target = tgt.position
         if not self.envelope.target_inside(float(tgt.position[0]), float(tgt.position[1])):
             self.counters.geofence_stops += 1
@@ -486,6 +492,8 @@ class AgentRuntime:
             v, w, self.tracker_state = track(
                 pose, detour, zero, zero, self.track_gains, self.tracker_state
             )
+        elif self.goal.turning is not None:
+            v, w = 0.0, self.goal.turning  # turning in place to a goal's heading
         elif self.cfg.control.tracker == "move_to_pose":
             v, w = move_to_pose(pose, tgt.position, float(self.xi[2]), self.mtp_gains)
         else:
@@ -604,6 +612,7 @@ class AgentRuntime:
             "v": self.command[0],
             "w": self.command[1],
             **self.ticker.stats.as_fields(),
+            **self.goal.status_fields(),
         }
         trips = getattr(self.driver, "trips", None)
         if isinstance(trips, int):
@@ -637,6 +646,12 @@ class AgentRuntime:
         ]
         # Every agent listens to the leader: failover may make any of them informed.
         subs.append(self.bus.subscribe(k.leader_state, self.on_leader, latest=True))
+        subs.append(
+            self.bus.subscribe(
+                k.goal(self.robot),
+                lambda key, p: self.goal.offer(k.last_chunk(key), p, self._now(), time.time_ns()),
+            )
+        )
         await self.driver.start()
         token = self.bus.declare_token(k.alive(self.robot))
         try:

@@ -176,9 +176,40 @@ class Fault(Message):
     stamp: Finite
 
 
+class Goal(Message):
+    """An operator's order to one robot: drive to (x, y[, theta]) around the obstacles, or stop.
+
+    Numbered like the other streams: an agent takes a goal only if its (epoch, seq) is newer
+    than the last one it took (swarm/freshness.py), and the same goal put again (a sender
+    repeating it until the agent acknowledges it in its status) changes nothing.
+    """
+
+    kind: ClassVar[str] = "goal"
+    robot: Name
+    seq: Seq
+    epoch: Seq = 0
+    stamp: Finite
+    x: Finite = 0.0
+    y: Finite = 0.0
+    theta: Finite | None = None  # None: arrive with any heading
+    planner: Literal["astar", "potential", "quintic"] = "astar"
+    cancel: StrictBool = False  # True: drop the current goal, back to the formation slot
+
+
 _KINDS: dict[str, type[Message]] = {
     cls.kind: cls
-    for cls in (Pose, PoseFrame, AgentState, LeaderState, Formation, Command, Status, Truth, Fault)
+    for cls in (
+        Pose,
+        PoseFrame,
+        AgentState,
+        LeaderState,
+        Formation,
+        Command,
+        Status,
+        Truth,
+        Fault,
+        Goal,
+    )
 }
 M = TypeVar("M", bound=Message)
 
@@ -253,6 +284,9 @@ class Keys:
 
     def fault(self, target: str) -> str:
         return f"{self.root}/sim/fault/{target}"
+
+    def goal(self, robot: str) -> str:
+        return f"{self.root}/goal/{robot}"
 
     def last_chunk(self, key: str) -> str:
         """The robot or process name a concrete key ends with."""
