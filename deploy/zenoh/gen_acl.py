@@ -16,6 +16,8 @@ member, where a member is identified by the common name of its client certificat
   publish `pose/<robot>`, and each only its own pose frames `poses/<itself>` (every robot
   in one message: the agents' safety filters read the others from them); `world` alone
   publishes `sim/**`;
+- `operator` (`swarm goto`) may publish the robots' goals `goal/<robot>` and nothing else
+  (no liveliness token); robots may not put goals, to each other or to themselves;
 - `observer` (a recorder, a dashboard, `swarm doctor`) may only read.
 
 Everything else is denied (`default_permission: "deny"`), which also avoids the trap in
@@ -48,6 +50,7 @@ LEADER = "leader"
 MOCAP = "mocap"
 WORLD = "world"
 OBSERVER = "observer"
+OPERATOR = "operator"
 
 # Zenoh 1.x access-control message kinds, grouped by what a member does with them.
 READ_INGRESS = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
@@ -83,6 +86,7 @@ def members_for(robots: Sequence[str], simulation: bool = False) -> list[Member]
     out.append(Member(MOCAP, (*poses, f"poses/{MOCAP}", f"status/{MOCAP}")))
     if simulation:
         out.append(Member(WORLD, (*poses, f"poses/{WORLD}", "sim/**", f"status/{WORLD}")))
+    out.append(Member(OPERATOR, tuple(f"goal/{r}" for r in robots), token=False))
     out.append(Member(OBSERVER, (), token=False))
     names = [m.name for m in out]
     clash = sorted({n for n in names if names.count(n) > 1})

@@ -87,9 +87,10 @@ def test_goto_crosses_the_formation_and_rounds_the_post(tmp_path: Path) -> None:
         bus = _bus_of(proc)
         where = asyncio.run(_settled_formation(bus, 60))
         robot = min(where, key=lambda r: where[r][0])  # the far side from the post
+        argv = [sys.executable, "-m", "swarm", "goto", "--config", str(cfg), "--bus", bus]
+        argv += ["--robot", robot, "--to", str(GOAL[0]), str(GOAL[1]), "--timeout", "90"]
         goto = subprocess.run(
-            [sys.executable, "-m", "swarm", "goto", "--config", str(cfg), "--bus", bus]
-            + ["--robot", robot, "--to", str(GOAL[0]), str(GOAL[1]), "--timeout", "90"],
+            argv,
             capture_output=True,
             text=True,
             timeout=120,

@@ -33,7 +33,7 @@ pytestmark = [
 
 ZENOH = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 ROBOTS = ["tb3_1", "tb3_2"]
-MEMBERS = [*ROBOTS, "leader", "mocap", "observer"]
+MEMBERS = [*ROBOTS, "leader", "mocap", "operator", "observer"]
 
 
 def free_port() -> int:
@@ -158,6 +158,7 @@ def test_each_member_writes_only_its_own_keys(secure: tuple[Path, int]) -> None:
                 "swarm/lab/leader/state",
                 "swarm/lab/pose/tb3_1",
                 "swarm/lab/poses/mocap",
+                "swarm/lab/goal/tb3_2",  # a robot ordering another robot about
                 "other/namespace/x",
             ):
                 t1.put(key, b"spoof")
@@ -167,6 +168,8 @@ def test_each_member_writes_only_its_own_keys(secure: tuple[Path, int]) -> None:
             await publish_until(mocap, "swarm/lab/pose/tb3_2", got, "a mocap pose")
             await publish_until(mocap, "swarm/lab/poses/mocap", got, "a mocap pose frame")
             await publish_until(buses["tb3_2"], "swarm/lab/state/tb3_2", got, "tb3_2's state")
+            await publish_until(buses["operator"], "swarm/lab/goal/tb3_1", got, "a goal")
+            assert "swarm/lab/goal/tb3_2" not in got
             assert "swarm/lab/status/observer" not in got
             assert got.count("swarm/lab/pose/tb3_1") == 0
             # The frame key arrived, but only after mocap's own put (the spoof came first).

@@ -116,6 +116,12 @@ def test_one_rule_set_and_subject_per_robot() -> None:
         if rid.startswith("publish-") and rid != "publish-mocap":
             assert not any("/pose/" in k or "/poses/" in k for k in rule["key_exprs"]), rid
     assert "publish-observer" not in rules and "cn-observer" not in subjects
+    # Only the operator puts goals, one key per robot, and it holds no liveliness token.
+    assert rules["publish-operator"]["key_exprs"] == [f"swarm/lab/goal/{r}" for r in ROBOTS]
+    assert "alive-operator" not in rules
+    for rid, rule in rules.items():
+        if rid.startswith("publish-") and rid != "publish-operator":
+            assert not any("/goal/" in k for k in rule["key_exprs"]), rid
     assert "publish-world" not in rules
     assert "publish-world" in {
         r["id"] for r in g.access_control("lab", g.members_for(ROBOTS, True))["rules"]
@@ -144,13 +150,15 @@ def test_zenoh_accepts_the_generated_configs(tmp_path: Path) -> None:
     assert get(router, "transport/link/protocols") == ["tls"]
     assert get(router, "transport/link/tls/enable_mtls") is True
     assert get(router, "access_control/enabled") is True
-    assert len(get(router, "access_control/subjects")) == len(ROBOTS) + 3  # + all, leader, mocap
+    # + all, leader, mocap, operator
+    assert len(get(router, "access_control/subjects")) == len(ROBOTS) + 4
     client = zenoh.Config.from_file(str(out / "client-tb3_2.json5"))
     assert get(client, "connect/endpoints") == ["tls/pc.lab:7447"]
     assert get(client, "transport/link/tls/connect_certificate") == "/etc/swarm/tls/tb3_2.pem"
     assert get(client, "transport/link/tls/enable_mtls") is True
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        ["router.json5"] + [f"client-{m}.json5" for m in [*ROBOTS, "leader", "mocap", "observer"]]
+        ["router.json5"]
+        + [f"client-{m}.json5" for m in [*ROBOTS, "leader", "mocap", "operator", "observer"]]
     )
     bad = tmp_path / "bad.toml"
     bad.write_text("robots = 3\n")

@@ -30,7 +30,8 @@ ROOT = Path(__file__).resolve().parents[2]
 # A package always may import itself.
 MAY_IMPORT: dict[str, tuple[str, ...]] = {
     "swarm": (),  # the kernel: no component
-    "agent": ("swarm", "tb3_driver"),  # the Driver interface and its factory lookup
+    # the Driver interface and its factory lookup; the planners for `swarm goto`
+    "agent": ("swarm", "tb3_driver", "nav"),
     "leader": ("swarm",),
     "mocap_bridge": ("swarm",),  # a decoder: never the agent, the leader or the sim
     "tb3_driver": ("swarm",),  # the drivers: likewise
@@ -60,6 +61,7 @@ PURE: tuple[str, ...] = (
     "agent.safety",
     "agent.estimator",
     "agent.deadlock",
+    "agent.navigate",
     "leader.reference",
     "leader.shapes",
     "leader.motions",
