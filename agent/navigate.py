@@ -79,6 +79,8 @@ class NavParams:
     give_up_s: float = 15.0
     stuck_s: float = 20.0  # no 5 cm of progress towards the goal for this long: failed
     progress_m: float = 0.05
+    back_m: float = 0.05  # this close to its slot after a cancel, the formation takes over
+    slot_moved_m: float = 0.2  # the slot moved this far from the way back's end: re-plan
 
 
 @dataclass
@@ -123,6 +125,8 @@ class GoalFollower:
         self._static: ObstacleMap | None = None
         self._plan: _Plan | None = None
         self._formation: tuple[int, int] | None = None
+        self._returning = False  # planning the way back to the slot after a cancel
+        self._return_set = False
         self._hold = np.zeros(2)
         self._last_tick: float | None = None
         self._next_try = -math.inf
@@ -150,13 +154,19 @@ class GoalFollower:
         if self.freshness.check("operator", msg.epoch, msg.seq, now, wall_ns):
             self.counters.stale += 1
             return
+        following = self.state in FOLLOWING
         self.goal = msg
         self._plan = None
         self.turning = None
         self._formation = None
-        if msg.cancel:
-            self._set(CANCELLED, "cancelled by the operator")
+        self._returning = False
+        if msg.cancel and not following:
+            self._set(CANCELLED, "cancelled by the operator (there was no goal)")
             return
+        # A cancelled goal drives back to the slot by a plan too: straight, it could cut
+        # through an obstacle. The slot is only known at the next tick.
+        self._returning = msg.cancel
+        self._return_set = False
         self._set(PLANNING, "")
         self._next_try = -math.inf
         self._waiting_since = now
@@ -171,11 +181,14 @@ class GoalFollower:
         pose: FloatArray,
         others: dict[str, tuple[float, float]],
         formation: tuple[int, int],
+        slot: FloatArray,
     ) -> Target | None:
         """The target to track instead of the formation slot, or None to follow the slot."""
         self.turning = None
         if self.state not in FOLLOWING:
             return None
+        if self._returning:
+            self._follow_slot(now, slot)
         if self._formation is None:
             self._formation = formation
         elif formation != self._formation:
@@ -189,6 +202,13 @@ class GoalFollower:
         self.remaining_m = to_go
         dt = 0.0 if self._last_tick is None else max(now - self._last_tick, 0.0)
         self._last_tick = now
+        if self.state == PLANNING and not self._returning and to_go <= self.params.arrive_m:
+            self._hold = goal.copy()
+            self._set(ALIGNING, "already at the goal")
+        if self._returning and self.state in (PLANNING, DRIVING) and to_go <= self.params.back_m:
+            self._set(CANCELLED, "cancelled by the operator: back on the formation slot")
+            self._returning = False
+            return None
         if self.state in ACTIVE:
             if to_go < self._best - self.params.progress_m:
                 self._best, self._best_at = to_go, now
@@ -198,6 +218,10 @@ class GoalFollower:
                     f"no progress towards the goal for {self.params.stuck_s:.0f} s, "
                     f"{to_go:.2f} m short",
                 )
+        if self.state == FAILED and self._returning:
+            self._returning = False
+            self._set(CANCELLED, f"could not plan the way back ({self.reason}): to the slot direct")
+            return None
         if self.state == FAILED or (self.state == WAITING and now < self._next_try):
             return _static(self._hold)
         if self.state == DRIVING and self._plan is not None:
@@ -214,6 +238,23 @@ class GoalFollower:
         if self.state == ALIGNING or self.state == ARRIVED:
             return self._align(float(pose[2]), goal, to_go)
         return _static(self._hold)
+
+    def _follow_slot(self, now: float, slot: FloatArray) -> None:
+        """After a cancel, the goal is the slot; re-planned when the slot has moved."""
+        assert self.goal is not None
+        x, y = float(slot[0]), float(slot[1])
+        moved = math.hypot(x - self.goal.x, y - self.goal.y) > self.params.slot_moved_m
+        if not self._return_set or (
+            moved
+            and self.state == DRIVING
+            and now - self._last_plan_at >= self.params.replan_interval_s
+        ):
+            self.goal = self.goal.model_copy(
+                update={"x": x, "y": y, "theta": None, "planner": "astar"}
+            )
+            self._return_set = True
+            if self.state == DRIVING:
+                self._set(PLANNING, "re-planning: the slot moved")
 
     def _drive(
         self, dt: float, position: FloatArray, heading: float, goal: FloatArray, to_go: float
@@ -409,8 +450,9 @@ class GoalFollower:
 
     def status_fields(self) -> dict[str, float | int | bool | str]:
         g = self.goal
+        returning = self._returning and self.state in ACTIVE
         return {
-            "goal_state": self.state,
+            "goal_state": "returning" if returning else self.state,
             "goal_reason": self.reason[:256],
             "goal_seq": g.seq if g is not None else -1,
             "goal_epoch": g.epoch if g is not None else -1,

@@ -467,7 +467,7 @@ class AgentRuntime:
         seen = {w: r.message for w, r in self.others.items() if isinstance(r.message, Pose)}
         around = {w: (m.x, m.y) for w, m in seen.items()}
         formation = (self.formation_epoch, self.formation_version)
-        tgt = self.goal.step(now, pose, around, formation) or tgt  # a goal replaces the slot
+        tgt = self.goal.step(now, pose, around, formation, tgt.position) or tgt  # or the slot
         self.target = tgt.position
         if not self.envelope.target_inside(float(tgt.position[0]), float(tgt.position[1])):
             self.counters.geofence_stops += 1

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from agent.formation import Target
 from agent.navigate import ARRIVED, CANCELLED, DRIVING, FAILED, RELEASED, GoalFollower
 from agent.tracking import TrackerState, TrackGains, limit, track
 from swarm.config import SwarmConfig, parse_config
@@ -47,10 +48,12 @@ class Robot:
         self.state = TrackerState()
         self.command = (0.0, 0.0)
         self.trail = [self.pose[:2].copy()]
+        self.slot = np.array([x, y])  # its formation slot: where it started
 
     def step(self, nav: GoalFollower, now: float, others: dict[str, tuple[float, float]]) -> None:
-        tgt = nav.step(now, self.pose, others, FORMATION)
-        assert tgt is not None
+        tgt = nav.step(now, self.pose, others, FORMATION, self.slot)
+        if tgt is None:  # the formation slot, standing still
+            tgt = Target(self.slot, np.zeros(2), np.zeros(2))
         if nav.turning is not None:
             v, w = 0.0, nav.turning
         else:
@@ -103,7 +106,7 @@ def test_drives_around_a_circle_and_arrives_within_2_cm() -> None:
     assert gap.min() > cfg.limits.robot_radius_m
     assert nav.status_fields()["goal_state"] == ARRIVED
     # Holding: the goal stays the target until cancelled.
-    tgt = nav.step(100.0, robot.pose, {}, FORMATION)
+    tgt = nav.step(100.0, robot.pose, {}, FORMATION, robot.slot)
     assert tgt is not None and np.allclose(tgt.position, (2.0, 0.0))
 
 
@@ -147,7 +150,7 @@ def test_a_goal_inside_an_obstacle_fails_with_the_reason() -> None:
     assert nav.state == FAILED
     assert "inside an obstacle" in nav.reason
     # It holds where it was told the goal failed.
-    tgt = nav.step(1.0, robot.pose, {}, FORMATION)
+    tgt = nav.step(1.0, robot.pose, {}, FORMATION, robot.slot)
     assert tgt is not None and np.allclose(tgt.position, robot.pose[:2], atol=1e-6)
 
 
@@ -216,14 +219,37 @@ def test_intake_counts_bad_input_and_cancels() -> None:
     nav.offer("a", goal(4), 0.2, time.time_ns())  # older: a replay
     assert nav.counters.stale == 1 and nav.goal is not None and nav.goal.seq == 5
     nav.offer("a", goal(6, cancel=True), 0.3, time.time_ns())
+    # It stands on its slot: nothing to drive back, the formation takes over at once.
+    assert nav.step(0.4, np.zeros(3), {}, FORMATION, np.zeros(2)) is None
     assert nav.state == CANCELLED
-    assert nav.step(0.4, np.zeros(3), {}, FORMATION) is None  # back to the formation slot
+    assert nav.status_fields()["goal_seq"] == 6
+
+
+def test_cancel_drives_back_to_the_slot_round_the_obstacle() -> None:
+    cfg = config()
+    nav = GoalFollower(cfg, "a")
+    nav.offer("a", goal(1), 0.0, time.time_ns())
+    robot = Robot(cfg, -0.5, 0.0)
+    now = run(nav, robot, {}, 60.0)
+    assert nav.state == ARRIVED
+    nav.offer("a", goal(2, cancel=True), now, time.time_ns())
+    robot.trail = []
+    for _ in range(3000):
+        robot.step(nav, now, {})
+        now += DT
+        if nav.state == CANCELLED:
+            break
+        assert nav.status_fields()["goal_state"] == "returning"
+    assert nav.state == CANCELLED and "back on the formation slot" in nav.reason
+    assert math.hypot(*(robot.pose[:2] - robot.slot)) <= 0.05
+    trail = np.array(robot.trail)
+    assert (np.hypot(trail[:, 0] - 1.0, trail[:, 1]) - 0.3).min() > cfg.limits.robot_radius_m
 
 
 def test_a_new_formation_releases_the_goal() -> None:
     cfg = config()
     nav = GoalFollower(cfg, "a")
     nav.offer("a", goal(1), 0.0, time.time_ns())
-    assert nav.step(0.0, np.array([-0.5, 0.0, 0.0]), {}, FORMATION) is not None
-    assert nav.step(0.02, np.array([-0.5, 0.0, 0.0]), {}, (1, 2)) is None
+    assert nav.step(0.0, np.array([-0.5, 0.0, 0.0]), {}, FORMATION, np.zeros(2)) is not None
+    assert nav.step(0.02, np.array([-0.5, 0.0, 0.0]), {}, (1, 2), np.zeros(2)) is None
     assert nav.state == RELEASED
