@@ -148,7 +148,10 @@ def goto(
             raise ValueError(f"--planner {planner!r}: expected astar, potential or quintic")
         if len(ctx.args) > 1:
             raise ValueError(f"--to takes X Y [THETA], got extra {ctx.args[1:]}")
-        theta = float(ctx.args[0]) if ctx.args else None
+        try:
+            theta = float(ctx.args[0]) if ctx.args else None
+        except ValueError:
+            raise ValueError(f"--to X Y THETA: THETA {ctx.args[0]!r} is not a number") from None
         point = (to[0], to[1], theta) if to is not None else None
         if point is not None and not all(math.isfinite(v) for v in point if v is not None):
             raise ValueError("--to: coordinates must be finite")

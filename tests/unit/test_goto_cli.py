@@ -54,6 +54,8 @@ def test_bad_arguments_exit_2_naming_the_problem(tmp_path: Path) -> None:
         ([], "either --to"),
         (["--to", "1", "2", "--cancel"], "either --to"),
         (["--to", "1", "2", "0.5", "9"], "extra"),
+        (["--to", "1", "2", "north"], "THETA 'north' is not a number"),
+        (["--to", "-1", "-2", "-1.5", "--planner", "rrt"], "rrt"),  # negatives parse
         (["--to", "1", "2", "--planner", "rrt"], "rrt"),
         (["--to", "1", "2", "--timeout", "0"], "timeout"),
     ]
