@@ -58,7 +58,12 @@ class GoalWatch:
 
 
 async def send_goal(
-    bus: Bus, keys: Keys, goal: Goal, timeout_s: float, echo: bool = True
+    bus: Bus,
+    keys: Keys,
+    goal: Goal,
+    timeout_s: float,
+    echo: bool = True,
+    alive_wait_s: float = ALIVE_WAIT_S,
 ) -> Verdict:
     """Put `goal` until acknowledged and follow it to a verdict."""
     loop = asyncio.get_running_loop()
@@ -94,7 +99,7 @@ async def send_goal(
     ]
     try:
         try:
-            await asyncio.wait_for(alive.wait(), ALIVE_WAIT_S)
+            await asyncio.wait_for(alive.wait(), alive_wait_s)
         except TimeoutError:
             return Verdict(NOT_ALIVE, f"robot {goal.robot!r} is not alive (no agent on the bus)")
         deadline = loop.time() + timeout_s

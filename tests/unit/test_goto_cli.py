@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
+import time
 from pathlib import Path
 
 import tomli_w
@@ -10,8 +12,11 @@ import typer
 from typer.testing import CliRunner
 
 from agent import cli
-from agent.goto import ARRIVED, FAILED, GoalWatch, make_goal
-from swarm.config import default_config
+from agent.goto import ARRIVED, FAILED, NOT_ALIVE, TIMED_OUT, GoalWatch, make_goal, send_goal
+from agent.navigate import GoalFollower
+from swarm.bus import MemoryBus, MemoryHub
+from swarm.config import default_config, parse_config
+from swarm.protocol import Keys, Status, encode
 
 
 def test_the_watch_reads_only_its_own_goal() -> None:
@@ -65,3 +70,42 @@ def test_bad_arguments_exit_2_naming_the_problem(tmp_path: Path) -> None:
         assert why in res.output, (extra, res.output)
     res = runner.invoke(app, ["goto", "--config", str(cfg), "--robot", "nobody", "--cancel"])
     assert res.exit_code == 2 and "nobody" in res.output
+
+
+def _agent(hub: MemoryHub, keys: Keys, answer: bool) -> tuple[MemoryBus, GoalFollower]:
+    """A stand-in agent: takes goals like the real one and reports them as arrived."""
+    bus = MemoryBus(hub)
+    cfg = parse_config(default_config(2))
+    nav = GoalFollower(cfg, "tb3_1")
+
+    def on_goal(key: str, payload: bytes) -> None:
+        nav.offer(keys.last_chunk(key), payload, 0.0, time.time_ns())
+        nav.state = "cancelled" if nav.goal is not None and nav.goal.cancel else "arrived"
+        if answer:
+            fields = nav.status_fields()
+            status = Status(source="tb3_1", role="agent", stamp=time.time(), fields=fields)
+            bus.put(keys.status("tb3_1"), encode(status))
+
+    bus.subscribe(keys.goal("tb3_1"), on_goal)
+    bus.declare_token(keys.alive("tb3_1"))
+    return bus, nav
+
+
+def test_send_goal_against_a_stand_in_agent() -> None:
+    keys = Keys()
+
+    async def main() -> None:
+        hub = MemoryHub()
+        me = MemoryBus(hub)
+        goal = make_goal("tb3_1", (1.0, 0.0, None), "astar", False)
+        gone = await send_goal(me, keys, goal, 1.0, echo=False, alive_wait_s=0.05)
+        assert gone.code == NOT_ALIVE and "not alive" in gone.message
+        _, nav = _agent(hub, keys, answer=True)
+        done = await send_goal(me, keys, goal, 5.0, echo=False)
+        assert done.code == ARRIVED and nav.goal is not None and nav.goal.x == 1.0
+        mute = MemoryHub()
+        _agent(mute, keys, answer=False)
+        late = await send_goal(MemoryBus(mute), keys, goal, 0.2, echo=False)
+        assert late.code == TIMED_OUT and "no answer" in late.message
+
+    asyncio.run(main())
