@@ -253,3 +253,15 @@ def test_a_new_formation_releases_the_goal() -> None:
     assert nav.step(0.0, np.array([-0.5, 0.0, 0.0]), {}, FORMATION, np.zeros(2)) is not None
     assert nav.step(0.02, np.array([-0.5, 0.0, 0.0]), {}, (1, 2), np.zeros(2)) is None
     assert nav.state == RELEASED
+
+
+def test_an_agent_without_a_goal_loads_no_planner() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, agent.runtime; "
+        "print(sorted(m for m in sys.modules if m == 'nav' or m.startswith(('nav.', 'scipy'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
