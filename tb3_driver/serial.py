@@ -41,19 +41,14 @@ from __future__ import annotations
 import asyncio
 import atexit
 import contextlib
-import fcntl
 import logging
 import math
-import os
 import queue
-import termios
 import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
-
-from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
 
 from swarm.bus import Bus
 from swarm.config import TimeoutsSection
@@ -66,7 +61,6 @@ from tb3_driver.opencr import (
     FIELDS,
     MODEL_NUMBER,
     MODELS,
-    PROTOCOL_VERSION,
     SUPPORTED_FIRMWARE,
     SUPPORTED_MODELS,
     TELEMETRY_ADDR,
@@ -78,6 +72,7 @@ from tb3_driver.opencr import (
     decode_telemetry,
     heartbeat_params,
 )
+from tb3_driver.serial_link import Link, LinkError
 
 log = logging.getLogger(__name__)
 
@@ -136,133 +131,6 @@ class SerialSettings:
 
 
 RECONNECT_PERIOD_S = 1.0
-
-
-class LinkError(Exception):
-    """A transaction failed after every retry; the text names it and the last reason."""
-
-
-class _Link:
-    """The SDK's port and packet handler, with retries. Used by the worker thread only."""
-
-    def __init__(self, port: str, retries: int) -> None:
-        self.name = port
-        self.retries = retries
-        self.port = PortHandler(port)
-        self.packet = PacketHandler(PROTOCOL_VERSION)
-        self.retried = 0
-        self.transactions = 0
-        self.last_failure = ""
-        self._lock_fd: int | None = None
-        self._open = False
-
-    def open(self) -> None:
-        try:
-            fd = os.open(self.name, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        except FileNotFoundError:
-            raise DriverError(
-                f"serial port {self.name} does not exist: is the OpenCR plugged in and "
-                "powered? (docs/robots.md: the udev rule gives it a stable name)"
-            ) from None
-        except PermissionError:
-            raise DriverError(
-                f"no permission to open {self.name}: add the user to the dialout group "
-                "(sudo usermod -aG dialout $USER, then log in again)"
-            ) from None
-        except OSError as exc:
-            raise DriverError(f"cannot open {self.name}: {exc.strerror}") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise DriverError(
-                f"{self.name} is owned by another process (another driver or "
-                f"turtlebot3_node?); only one may use the OpenCR: see `fuser {self.name}`"
-            ) from None
-        self._lock_fd = fd
-        try:
-            opened = self.port.openPort()
-            if opened and self.port.getBaudRate() != BAUDRATE:
-                opened = self.port.setBaudRate(BAUDRATE)
-        except Exception as exc:  # pyserial raises SerialException and OSError subclasses
-            self.close()
-            raise DriverError(f"cannot open {self.name}: {exc}") from None
-        if not opened:
-            self.close()
-            raise DriverError(f"cannot open {self.name} at {BAUDRATE} baud")
-        self._open = True
-        try:
-            fcntl.ioctl(self.port.ser.fileno(), termios.TIOCEXCL)
-        except OSError as exc:
-            log.warning("%s: cannot set TIOCEXCL (%s); relying on the lock", self.name, exc)
-
-    @property
-    def is_open(self) -> bool:
-        return self._open
-
-    def close(self) -> None:
-        if self._open:
-            with contextlib.suppress(Exception):
-                fcntl.ioctl(self.port.ser.fileno(), termios.TIOCNXCL)
-            with contextlib.suppress(Exception):
-                self.port.closePort()
-            self._open = False
-        if self._lock_fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(self._lock_fd)
-            self._lock_fd = None
-
-    def _drain(self) -> None:
-        # A reply that comes late would otherwise be taken, by the SDK, as the reply to the
-        # retry (it matches only the ID): give it a moment to arrive, then discard it.
-        time.sleep(0.005)
-        with contextlib.suppress(Exception):
-            self.port.clearPort()
-
-    def _reason(self, result: int, error: int) -> str:
-        if result != COMM_SUCCESS:
-            return str(self.packet.getTxRxResult(result))
-        return str(self.packet.getRxPacketError(error))
-
-    def read(self, addr: int, length: int, what: str, retries: int | None = None) -> bytes:
-        reason = ""
-        attempts = 1 + (self.retries if retries is None else retries)
-        for attempt in range(attempts):
-            self.transactions += 1
-            if attempt:
-                self.retried += 1
-                self._drain()
-            data, result, error = self.packet.readTxRx(self.port, DEVICE_ID, addr, length)
-            if result == COMM_SUCCESS and error == 0 and len(data) == length:
-                return bytes(data)
-            reason = (
-                self._reason(result, error)
-                if result != COMM_SUCCESS or error
-                else f"{len(data)} of {length} bytes"
-            )
-            self.last_failure = f"reading {what}: {reason}"
-            log.warning(
-                "%s: %s (attempt %d of %d)", self.name, self.last_failure, attempt + 1, attempts
-            )
-        raise LinkError(f"reading {what} failed {attempts} times: {reason}")
-
-    def write(self, addr: int, data: bytes, what: str, retries: int | None = None) -> None:
-        reason = ""
-        attempts = 1 + (self.retries if retries is None else retries)
-        for attempt in range(attempts):
-            self.transactions += 1
-            if attempt:
-                self.retried += 1
-                self._drain()
-            result, error = self.packet.writeTxRx(self.port, DEVICE_ID, addr, len(data), list(data))
-            if result == COMM_SUCCESS and error == 0:
-                return
-            reason = self._reason(result, error)
-            self.last_failure = f"writing {what}: {reason}"
-            log.warning(
-                "%s: %s (attempt %d of %d)", self.name, self.last_failure, attempt + 1, attempts
-            )
-        raise LinkError(f"writing {what} failed {attempts} times: {reason}")
 
 
 @dataclass(frozen=True)
@@ -360,7 +228,7 @@ class SerialDriver:
 
     # --- the worker thread: the only code that touches the port -------------------------------
     def _work(self, report: Callable[[DriverError | None], None]) -> None:
-        link = _Link(self.settings.port, self.settings.retries)
+        link = Link(self.settings.port, self.settings.retries)
         ready = False
         try:
             link.open()
@@ -391,7 +259,7 @@ class SerialDriver:
             link.close()
             self._telemetry = replace(self._telemetry, connected=False, stamp=time.time())
 
-    def _reconnect(self, link: _Link) -> int | None:
+    def _reconnect(self, link: Link) -> int | None:
         """Retry the connection every second, robot stopped, until it answers or we stop."""
         while not self._stopping.wait(RECONNECT_PERIOD_S):
             try:
@@ -415,7 +283,7 @@ class SerialDriver:
 
     def _give_up(
         self,
-        link: _Link,
+        link: Link,
         exc: BaseException,
         report: Callable[[DriverError | None], None] | None,
     ) -> None:
@@ -435,7 +303,7 @@ class SerialDriver:
         if report is not None:
             report(error)
 
-    def _write_zero(self, link: _Link) -> None:
+    def _write_zero(self, link: Link) -> None:
         if not link.is_open:
             return
         try:
@@ -445,7 +313,7 @@ class SerialDriver:
                 "%s: zero not confirmed (%s); the heartbeat timeout stops it", self.robot, exc
             )
 
-    def _identify(self, link: _Link) -> DeviceInfo:
+    def _identify(self, link: Link) -> DeviceInfo:
         port = self.settings.port
         try:
             raw = link.read(FIELDS["model_number"].addr, 2, "model number")
@@ -480,7 +348,7 @@ class SerialDriver:
             )
         return DeviceInfo(model=model, firmware_version=firmware)
 
-    def _await_host(self, link: _Link) -> int:
+    def _await_host(self, link: Link) -> int:
         """Beat until the firmware reports the host connected; returns the last heartbeat."""
         status = link.read(FIELDS["debug_mode"].addr, 6, "status bytes")  # addresses 14..19
         debug_mode, device_status, heartbeat = status[0], status[4], status[5]
@@ -511,7 +379,7 @@ class SerialDriver:
             if self._stopping.wait(period):
                 raise DriverError("serial driver stopped while connecting")
 
-    def _serve(self, link: _Link, heartbeat: int) -> None:
+    def _serve(self, link: Link, heartbeat: int) -> None:
         beat = 1.0 / self.settings.heartbeat_hz
         sample = 1.0 / self.settings.telemetry_hz
         now = time.monotonic()
@@ -555,15 +423,15 @@ class SerialDriver:
                 self._sample(link)
                 next_sample = max(next_sample + sample, now)
 
-    def _sample(self, link: _Link) -> None:
+    def _sample(self, link: Link) -> None:
         block = link.read(TELEMETRY_ADDR, TELEMETRY_LEN, "telemetry")
         self._update_telemetry(decode_telemetry(block), link)
 
-    def _write_command(self, link: _Link) -> None:
+    def _write_command(self, link: Link) -> None:
         v, w = self._command
         link.write(CMD_ADDR, command_params(v, w), "velocity command")
 
-    def _update_telemetry(self, raw: OpenCRTelemetry, link: _Link) -> None:
+    def _update_telemetry(self, raw: OpenCRTelemetry, link: Link) -> None:
         self._odometry.update(*raw.present_position)
         qw, qx, qy, qz = raw.orientation_wxyz
         imu_yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
@@ -609,7 +477,7 @@ def probe(options: Mapping[str, Any]) -> DeviceInfo:
     answer, unsupported model or firmware). Never writes to the control table.
     """
     settings = SerialSettings.from_options(options)
-    link = _Link(settings.port, settings.retries)
+    link = Link(settings.port, settings.retries)
     try:
         link.open()
         driver = SerialDriver("probe", settings)
