@@ -10,14 +10,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-import tomli_w
+from threeswarm import three_robot_swarm
 
 from swarm.bus import BusProfile, open_bus
 from swarm.config import default_config, parse_config
@@ -48,26 +45,7 @@ ATTACKS: list[tuple[Vec4, Vec4, Vec4, str]] = [
 
 def test_absurd_values_never_move_a_robot(router_port: int, tmp_path: Path) -> None:
     data = default_config(3)
-    cfg_path = tmp_path / "swarm.toml"
-    cfg_path.write_text(tomli_w.dumps(data))
     limits = parse_config(data).limits.diff_drive()
-    starts = tmp_path / "starts.json"
-    starts.write_text(
-        json.dumps(
-            {"tb3_1": [0.6, 0.3, 0.0], "tb3_2": [-0.6, 0.5, 1.0], "tb3_3": [0.0, -0.7, -2.0]}
-        )
-    )
-    common = ["--config", str(cfg_path), "--bus", f"local:{router_port}"]
-    logs = [(tmp_path / f"{n}.log").open("w") for n in ("world", "leader", "a1", "a2", "a3")]
-    argvs = [
-        ["world", *common, "--starts", str(starts)],
-        ["leader", *common, "--formation", "circle"],
-    ]
-    argvs += [["agent", *common, "--robot", f"tb3_{i}"] for i in (1, 2, 3)]
-    procs = [
-        subprocess.Popen([sys.executable, "-m", "swarm", *a], stdout=log, stderr=subprocess.STDOUT)
-        for a, log in zip(argvs, logs, strict=True)
-    ]
 
     async def main() -> None:
         keys = Keys()
@@ -142,15 +120,5 @@ def test_absurd_values_never_move_a_robot(router_port: int, tmp_path: Path) -> N
         await wait(lambda: all(error(r) < 0.02 for r in robots), 10, "the formation, unaffected")
         await bus.close()
 
-    try:
+    with three_robot_swarm(data, router_port, tmp_path) as procs:
         asyncio.run(main())
-    finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        for log in logs:
-            log.close()
