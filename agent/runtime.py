@@ -79,6 +79,7 @@ class AgentRuntime(AgentInputs):
         )
         self.refusals = Refusals(config.envelope.implausible_stop_s)
         self._resets_seen = 0
+        self._last_pose: np.ndarray | None = None
         self._pose_hold_until = -math.inf
 
         self.pose: Received | None = None
@@ -245,11 +246,15 @@ class AgentRuntime(AgentInputs):
             return
         pose = estimate.pose()
         resets = self.pose_filter.stats.resets
+        previous, self._last_pose = self._last_pose, pose
         if resets != self._resets_seen:
-            # The filter jumped onto a pose far from the track: stand still until it has
-            # held for a while, rather than drive at once from a position just made up.
             self._resets_seen = resets
-            self._pose_hold_until = now + self.cfg.envelope.pose_reset_hold_s
+            # The filter re-locked onto poses it had refused. A few centimetres are a robot
+            # pushed or held (a contact, a stuck wheel): drive on. A leap no robot could make
+            # is a made-up position: stand still until it has held for a while.
+            leap = math.inf if previous is None else float(np.hypot(*(pose[:2] - previous[:2])))
+            if leap > self.cfg.envelope.pose_reset_hold_m:
+                self._pose_hold_until = now + self.cfg.envelope.pose_reset_hold_s
         if now < self._pose_hold_until:
             self._stop("pose-hold", now, "own pose jumped: waiting for it to hold still")
             self._publish(now)

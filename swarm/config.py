@@ -300,9 +300,11 @@ class EnvelopeSection(_Section):
     max_message_rate_hz: Positive = 500.0
     # Inputs refused for this long (the leader's, the formation's, the own pose) stop the robot.
     implausible_stop_s: Positive = 1.0
-    # After the pose filter re-initialised onto a jumped pose, the robot stands still until
-    # the new track has been accepted without a break for this long.
+    # After the pose filter re-initialised onto a pose farther than pose_reset_hold_m from
+    # its estimate, the robot stands still until the new track has been accepted without a
+    # break for this long. A shorter re-lock (a robot pushed or held) does not stop it.
     pose_reset_hold_s: Positive = 1.0
+    pose_reset_hold_m: Positive = 0.25
 
     @model_validator(mode="after")
     def _scale_range(self) -> EnvelopeSection:

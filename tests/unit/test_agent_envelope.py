@@ -165,3 +165,31 @@ def test_an_own_pose_that_jumps_5_m_and_stays_holds_the_robot_before_it_drives()
             poses.cancel()
 
     asyncio.run(main())
+
+
+def test_a_short_re_lock_of_the_pose_filter_does_not_stop_the_robot() -> None:
+    # A robot pushed or held by a contact: its measured pose leaves the prediction by a few
+    # centimetres and stays there; the filter re-locks onto it, and the robot drives on.
+    async def main() -> None:
+        async with running() as (rt, _driver, world):
+            world.put(KEYS.leader_formation, formation_msg())
+            poses = asyncio.create_task(publish_poses(world, "tb3_1", 0.5, 0.0, 0.0))
+            world.put(KEYS.leader_state, leader(1, (0.0, 0.0, 0.0, 1.0)))
+            await wait_until(lambda: rt.mode == "informed")
+            poses.cancel()
+            resets = rt.pose_filter.stats.resets
+            poses = asyncio.create_task(publish_poses(world, "tb3_1", 0.6, 0.05, 0.0))
+            modes: set[str] = set()
+
+            def relocked() -> bool:
+                modes.add(rt.mode)
+                return rt.pose_filter.stats.resets > resets
+
+            await wait_until(relocked, timeout=5.0)
+            for _ in range(25):  # half a second of ticks after the re-lock
+                modes.add(rt.mode)
+                await asyncio.sleep(0.02)
+            assert "pose-hold" not in modes
+            poses.cancel()
+
+    asyncio.run(main())
