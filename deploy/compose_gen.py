@@ -159,6 +159,7 @@ def compose(names: Sequence[str]) -> dict[str, Any]:
                 STARTS,
                 "--bus",
                 CLIENT,
+                INSECURE,
                 "--seed",
                 var("SEED"),
                 "--mocap",

@@ -70,6 +70,7 @@ services:
     - /etc/swarm/sim/starts.json
     - --bus
     - /etc/swarm/zenoh/compose-client.json5
+    - --insecure
     - --seed
     - ${SEED:-1}
     - --mocap

@@ -13,6 +13,7 @@ from typing import Annotated
 
 import typer
 
+from swarm.bus._plaintext import require_secure
 from swarm.config import ConfigError, load_config
 from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
 
@@ -39,6 +40,9 @@ def world(
         int, typer.Option(help="--mocap natnet: the emulated server's command port.")
     ] = 1510,
     check: Annotated[bool, typer.Option(help="Validate the options and exit.")] = False,
+    insecure: Annotated[
+        bool, typer.Option(help="Accept a plain-text bus off loopback (no TLS).")
+    ] = False,
 ) -> None:
     """Integrate every robot of the swarm file and publish poses and ground truth."""
     from sim.faults import PoseFaultSpec
@@ -56,6 +60,9 @@ def world(
         if missing:
             raise ConfigError(f"{starts}: no start pose for {missing}")
         profile = parse_bus(bus)
+        # The world publishes every robot's pose: on a plain-text bus off this machine
+        # anyone could publish them too.
+        require_secure(profile, insecure)
         period, length = PoseFaultSpec.parse_blackout(blackout) if blackout else (0.0, 0.0)
         faults = PoseFaultSpec(frame_loss, period, length, extra_noise, latency)
     except (ConfigError, ValueError, OSError, LookupError, TypeError) as exc:
