@@ -6,11 +6,12 @@ import asyncio
 import contextlib
 import math
 import random
+from collections.abc import Callable
 from pathlib import Path
 
 import msgpack
 import pytest
-from threeswarm import three_robot_swarm
+from threeswarm import three_robot_swarm, tracking_error, wait_while_alive
 
 from swarm.bus import BusProfile, open_bus
 from swarm.config import default_config
@@ -64,18 +65,12 @@ def test_an_agent_shrugs_off_random_payloads(router_port: int, tmp_path: Path) -
 
         bus.subscribe(keys.state("*"), on_state)
         bus.subscribe(keys.status("tb3_1"), on_status)
-        loop = asyncio.get_running_loop()
 
-        async def wait(cond, timeout: float, what: str) -> None:  # type: ignore[no-untyped-def]
-            deadline = loop.time() + timeout
-            while not cond():
-                assert all(p.poll() is None for p in procs), "a process died"
-                assert loop.time() < deadline, f"timed out waiting for {what}"
-                await asyncio.sleep(0.05)
+        async def wait(cond: Callable[[], bool], timeout: float, what: str) -> None:
+            await wait_while_alive(procs, cond, timeout, what)
 
         def error(r: str) -> float:
-            s = states[r]
-            return math.hypot(s.target[0] - s.pose[0], s.target[1] - s.pose[1])
+            return tracking_error(states[r])
 
         robots = ("tb3_1", "tb3_2", "tb3_3")
         await wait(lambda: all(r in states and error(r) < 0.02 for r in robots), 90, "formation")

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
+import math
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import tomli_w
+
+from swarm.protocol import AgentState
 
 STARTS = {"tb3_1": [0.6, 0.3, 0.0], "tb3_2": [-0.6, 0.5, 1.0], "tb3_3": [0.0, -0.7, -2.0]}
 
@@ -47,3 +51,20 @@ def three_robot_swarm(
                 p.kill()
         for log in logs:
             log.close()
+
+
+async def wait_while_alive(
+    procs: list[subprocess.Popen[bytes]], cond: Callable[[], bool], timeout: float, what: str
+) -> None:
+    """Wait for `cond`, failing at once if a process of the swarm died."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while not cond():
+        assert all(p.poll() is None for p in procs), "a process died"
+        assert loop.time() < deadline, f"timed out waiting for {what}"
+        await asyncio.sleep(0.05)
+
+
+def tracking_error(state: AgentState) -> float:
+    """What an agent reports: its distance from its target."""
+    return math.hypot(state.target[0] - state.pose[0], state.target[1] - state.pose[1])
