@@ -30,10 +30,11 @@ pytestmark = [pytest.mark.docker, pytest.mark.timeout(600)]
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 STEADY_RECORD_S = 40.0
 KILL_RECORD_S = 35.0
-KILLED = "tb3_3"  # not the informed robot: the ring loses a member, not its reference
+INFORMED = "tb3_1"  # never killed: the ring loses a member, not its reference
 # The circle is static: its robots settle and stand still, so a killed one would stop
 # trivially. The kill is made on the same circle driven along +x (deploy/compose/
-# circle-moving.toml), where every robot is moving and the killed one is the rearmost.
+# circle-moving.toml), where every robot is moving; the killed one is the uninformed robot
+# furthest back, so no survivor has to drive through its body.
 MOVING = "/etc/swarm/sim/circle-moving.toml"
 KILL_AFTER_S = 8.0  # into the recording: the circle is on its way
 TRUTH_PERIOD_S = 0.01  # trace.csv's rows: a command is seen at most this late
@@ -75,19 +76,21 @@ def read_trace(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return data[:, 0], {h: data[:, i] for i, h in enumerate(rows[0])}
 
 
+def rearmost_uninformed(trace: Path, robots: list[str]) -> str:
+    """The uninformed robot whose slot is furthest back along +x at the end of a trace.
+
+    Slots follow from where the robots gathered (the leader assigns the nearest), so which
+    robot stands where is read off the run, not assumed.
+    """
+    _, col = read_trace(trace)
+    return min((r for r in robots if r != INFORMED), key=lambda r: (col[f"{r}_target_x"][-1], r))
+
+
 def figures(name: str, values: dict[str, Any]) -> None:
     """The measured figures, for docs/deploy.md (pytest -s shows them; CI logs keep them)."""
     print(f"\ncompose swarm {name}: {json.dumps(values)}", flush=True)
 
 
-@pytest.mark.xfail(
-    reason="open (issue 12/16): after the leader switches to the moving circle, the uninformed "
-    "robots follow the informed one slowly (0.74 m behind at the kill, within 2 cm only 6 s "
-    "later): the envelope's bounded influence down-weights a neighbour far from the agent's "
-    "own estimate, so a large legitimate change of the reference crosses the graph slowly. "
-    "Steady phase, stop after the kill (0.32 s) and teardown pass.",
-    strict=False,
-)
 def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
     engine: None, tmp_path: Path
 ) -> None:
@@ -121,6 +124,7 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
         assert m["summary"]["collisions"] == 0
         assert all(health[s] == "healthy" for s in ["router", "world", "leader", *robots]), health
 
+        killed_robot = rearmost_uninformed(steady / "trace.csv", robots)
         swarm.set_formation(MOVING)
         killed = tmp_path / "kill"
         swarm.record(KILL_RECORD_S, killed, detach=True)
@@ -133,7 +137,7 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
             assert time.monotonic() < deadline, "the recorder never reached the router"
             time.sleep(0.5)
         time.sleep(KILL_AFTER_S)  # a margin only: where the kill fell is checked on the trace
-        agent = swarm.containers()[KILLED]["Id"]
+        agent = swarm.containers()[killed_robot]["Id"]
         t_kill = time.time()
         subprocess.run(["docker", "kill", agent], check=True, capture_output=True)
         t_killed = time.time()
@@ -145,14 +149,14 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
         )
         compose.give_back(killed)
         after_kill = swarm.health()
-        assert after_kill[KILLED] == "exited", after_kill  # and not restarted
-        assert all(after_kill[r] == "healthy" for r in robots if r != KILLED), after_kill
+        assert after_kill[killed_robot] == "exited", after_kill  # and not restarted
+        assert all(after_kill[r] == "healthy" for r in robots if r != killed_robot), after_kill
 
         km = json.loads((killed / "metrics.json").read_text())
         t, col = read_trace(killed / "trace.csv")
         at = t_kill - km["started_at"]
         assert 2.0 <= at <= t[-1] - KEEP_FORMATION_AFTER_S - 2.0, f"kill at {at:.1f} s"
-        v, w = col[f"{KILLED}_applied_v"], col[f"{KILLED}_applied_w"]
+        v, w = col[f"{killed_robot}_applied_v"], col[f"{killed_robot}_applied_w"]
         before = (t > at - 1.0) & (t < at)
         assert np.abs(v[before]).min() > 0.02, "the robot was not moving when it was killed"
         moving = np.flatnonzero((np.abs(v) > 0) | (np.abs(w) > 0))
@@ -161,14 +165,14 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
         # The agent's last command: where the commanded (v, w) last changed. The agent was
         # alive when it sent it, so the world's zero is at most this long after the death:
         # a bound that the time the `docker kill` call takes on a busy machine cannot move.
-        cv, cw = col[f"{KILLED}_v"], col[f"{KILLED}_w"]
+        cv, cw = col[f"{killed_robot}_v"], col[f"{killed_robot}_w"]
         changed = np.flatnonzero((np.diff(cv) != 0) | (np.diff(cw) != 0))
         last_command = t[changed[-1] + 1] - TRUTH_PERIOD_S
         assert last_command <= t_killed - km["started_at"], "it commanded after the kill"
         stop_bound = stopped_at - last_command
         rest = t >= stopped_at
-        x, y = col[f"{KILLED}_x"][rest], col[f"{KILLED}_y"][rest]
-        survivors = [r for r in robots if r != KILLED]
+        x, y = col[f"{killed_robot}_x"][rest], col[f"{killed_robot}_y"][rest]
+        survivors = [r for r in robots if r != killed_robot]
         judged = t >= at + KEEP_FORMATION_AFTER_S
         survivors_max = max(float(col[f"{r}_error"][judged].max()) for r in survivors)
         figures(
@@ -179,6 +183,7 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
                 "docker_kill_call_s": round(t_killed - t_kill, 3),
                 "survivors_max_error_m": round(survivors_max, 4),
                 "kill_at_s": round(at, 2),
+                "killed": killed_robot,
             },
         )
         assert stop_bound <= STOP_WITHIN_S
