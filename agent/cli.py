@@ -85,14 +85,24 @@ def agent(
             drv = Watchdog(factory(robot, options, b), cfg.timeouts.watchdog_s)
             if frozen is not None:
                 at, seconds = frozen
-                # Blocks the loop itself (time.sleep, not asyncio.sleep): only the driver's
-                # own threads keep running, as when the loop hangs for real.
-                asyncio.get_running_loop().call_later(at, time.sleep, seconds)
+                asyncio.get_running_loop().call_later(at, _block_loop, robot, seconds)
             await AgentRuntime(b, cfg, robot, drv).run(stop)
         finally:
             await b.close()
 
     run_until_signal(main)
+
+
+def _block_loop(robot: str, seconds: float) -> None:
+    """Hang the event loop (time.sleep, not asyncio.sleep): only the driver's own threads
+    keep running, as when the loop hangs for real. The log line gives the wall clock of the
+    start, so a test can measure from it how soon the wheels stopped."""
+    typer.echo(
+        f"agent {robot}: fault injection: event loop blocked for {seconds:g} s "
+        f"from unix time {time.time():.6f}",
+        err=True,
+    )
+    time.sleep(seconds)
 
 
 def parse_freeze(text: str) -> tuple[float, float]:

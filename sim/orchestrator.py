@@ -381,6 +381,9 @@ class _Run:
             arena=self.cfg.arena,
             robot_radius_m=self.cfg.limits.robot_radius_m,
             extra={
+                # The wall clock of trace.csv's t = 0, as `swarm record` gives it: events
+                # timed elsewhere (an agent's log) can be placed on the trace.
+                "started_at": round(self.t0, 6),
                 "interrupted": self.interrupted,
                 "seed": opts.seed,
                 "tracker": self.cfg.control.tracker,

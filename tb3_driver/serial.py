@@ -231,9 +231,7 @@ class SerialDriver:
         link = Link(self.settings.port, self.settings.retries)
         ready = False
         try:
-            link.open()
-            self._info = self._identify(link)
-            heartbeat = self._await_host(link)
+            heartbeat = self._connect(link)
             self._sample(link)
             ready = True
             report(None)
@@ -259,6 +257,27 @@ class SerialDriver:
             link.close()
             self._telemetry = replace(self._telemetry, connected=False, stamp=time.time())
 
+    def _connect(self, link: Link) -> int:
+        """Identify the OpenCR and wait for "host connected"; returns the last heartbeat.
+
+        A read that goes unanswered is retried until `connect_timeout_s` has passed: an
+        OpenCR that is still booting, or a busy one (an emulated board on a loaded machine
+        misses a status packet now and then), answers a moment later, and the robot is
+        still while nothing has been commanded. A board that answers wrongly (another
+        model, firmware, debug mode) fails at once.
+        """
+        link.open()
+        deadline = time.monotonic() + self.settings.connect_timeout_s
+        while True:
+            try:
+                self._info = self._identify(link)
+                return self._await_host(link, deadline)
+            except LinkError as exc:
+                if time.monotonic() > deadline:
+                    raise _no_answer(self.settings.port, exc) from None
+                if self._stopping.wait(0.1):
+                    raise DriverError("serial driver stopped while connecting") from None
+
     def _reconnect(self, link: Link) -> int | None:
         """Retry the connection every second, robot stopped, until it answers or we stop."""
         while not self._stopping.wait(RECONNECT_PERIOD_S):
@@ -266,7 +285,9 @@ class SerialDriver:
                 if not link.is_open:
                     link.open()
                 self._identify(link)
-                heartbeat = self._await_host(link)
+                heartbeat = self._await_host(
+                    link, time.monotonic() + self.settings.connect_timeout_s
+                )
             except (DriverError, LinkError) as exc:
                 log.warning("%s: reconnecting to %s: %s", self.robot, self.settings.port, exc)
                 link.close()
@@ -315,14 +336,7 @@ class SerialDriver:
 
     def _identify(self, link: Link) -> DeviceInfo:
         port = self.settings.port
-        try:
-            raw = link.read(FIELDS["model_number"].addr, 2, "model number")
-        except LinkError as exc:
-            raise DriverError(
-                f"no answer from an OpenCR on {port} (ID {DEVICE_ID}, {BAUDRATE} baud): {exc}. "
-                "Check the USB cable and power, that the OpenCR runs the TurtleBot3 ROS 2 "
-                "firmware, and that no other program uses the port"
-            ) from None
+        raw = link.read(FIELDS["model_number"].addr, 2, "model number")
         number = int.from_bytes(raw, "little")
         if number != MODEL_NUMBER:
             raise DriverError(
@@ -348,8 +362,9 @@ class SerialDriver:
             )
         return DeviceInfo(model=model, firmware_version=firmware)
 
-    def _await_host(self, link: Link) -> int:
-        """Beat until the firmware reports the host connected; returns the last heartbeat."""
+    def _await_host(self, link: Link, deadline: float) -> int:
+        """Beat until the firmware reports the host connected (by `deadline`, monotonic);
+        returns the last heartbeat."""
         status = link.read(FIELDS["debug_mode"].addr, 6, "status bytes")  # addresses 14..19
         debug_mode, device_status, heartbeat = status[0], status[4], status[5]
         if debug_mode == 1:
@@ -363,7 +378,6 @@ class SerialDriver:
                 "the Dynamixel cables and the power switch, then power-cycle the OpenCR"
             )
         period = 1.0 / self.settings.heartbeat_hz
-        deadline = time.monotonic() + self.settings.connect_timeout_s
         while True:
             heartbeat = (heartbeat + 1) & 0xFF
             link.write(FIELDS["heartbeat"].addr, heartbeat_params(heartbeat), "heartbeat")
@@ -482,5 +496,15 @@ def probe(options: Mapping[str, Any]) -> DeviceInfo:
         link.open()
         driver = SerialDriver("probe", settings)
         return driver._identify(link)
+    except LinkError as exc:
+        raise _no_answer(settings.port, exc) from None
     finally:
         link.close()
+
+
+def _no_answer(port: str, exc: LinkError) -> DriverError:
+    return DriverError(
+        f"no answer from an OpenCR on {port} (ID {DEVICE_ID}, {BAUDRATE} baud): {exc}. "
+        "Check the USB cable and power, that the OpenCR runs the TurtleBot3 ROS 2 "
+        "firmware, and that no other program uses the port"
+    )

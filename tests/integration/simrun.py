@@ -42,6 +42,16 @@ def run_sim(out: Path, *args: str, timeout: float = 240) -> dict[str, Any]:
     )
 
 
+def read_trace(path: Path) -> tuple[Any, dict[str, Any]]:
+    """trace.csv as its time column and every column by name (numpy arrays)."""
+    import numpy as np
+
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    data = np.array(rows[1:], dtype=float)
+    return data[:, 0], {h: data[:, i] for i, h in enumerate(rows[0])}
+
+
 def timing(m: dict[str, Any]) -> str:
     """How well the run kept time, to put in an accuracy assert's message."""
     loop = m.get("loop", {})

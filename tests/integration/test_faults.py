@@ -2,24 +2,16 @@
 
 from __future__ import annotations
 
-import csv
 import itertools
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-from simrun import ATTEMPTS, run_sim
+from simrun import ATTEMPTS, read_trace, run_sim
 
 # run_sim repeats a run whose world lost real time (up to ATTEMPTS x its 240 s limit).
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(ATTEMPTS * 240 + 60)]
-
-
-def read_trace(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    with path.open() as f:
-        rows = list(csv.reader(f))
-    data = np.array(rows[1:], dtype=float)
-    return data[:, 0], {h: data[:, i] for i, h in enumerate(rows[0])}
 
 
 def test_killing_the_informed_agent_fails_over_and_the_ring_goes_round_its_body(

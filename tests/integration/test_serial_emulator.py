@@ -206,6 +206,19 @@ def test_missing_port_and_silent_device() -> None:
             asyncio.run(start(emu.path))
 
 
+def test_a_board_that_misses_replies_at_start_up_is_waited_for() -> None:
+    # More unanswered reads than one read's retries: a booting or busy OpenCR. The driver
+    # keeps asking until connect_timeout_s, the robot still, and then drives.
+    with OpenCREmulator() as emu:
+        emu.inject(Fault.SILENT, count=12)
+
+        async def main() -> None:
+            async with running(emu, retries=1) as driver:
+                assert driver.telemetry().extra["host_connected"]
+
+        asyncio.run(main())
+
+
 def test_host_never_connected_is_an_error() -> None:
     class Unplugged(OpenCRModel):
         def tick(self, now: float) -> None:

@@ -3,16 +3,22 @@
 from __future__ import annotations
 
 import asyncio
+import re
 import threading
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
+from simrun import ATTEMPTS, read_trace, run_sim
 from test_serial_emulator import await_for, emulator, running, stopped
 
 from tb3_driver.emulator import OpenCREmulator
 
 pytestmark = pytest.mark.integration
 __all__ = ["emulator"]  # the fixture, imported for pytest
+FROZEN = "tb3_2"
+FREEZE_S = 3.0
 
 
 def test_a_frozen_loop_stops_the_wheels_within_half_a_second_and_resumes(
@@ -49,3 +55,42 @@ def test_a_frozen_loop_stops_the_wheels_within_half_a_second_and_resumes(
             await await_for(lambda: emulator.state().left_mps > 0.1, 1.0)
 
     asyncio.run(main())
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(ATTEMPTS * 240 + 60)
+def test_a_frozen_agent_in_a_serial_emulated_sim_stops_its_robot_and_resumes(
+    tmp_path: Path,
+) -> None:
+    # `swarm sim --freeze tb3_2@15:3` with every robot behind the serial driver, a pty and an
+    # emulated OpenCR: the wheel goal the OpenCR hands the world (the trace's tb3_2_v/_w) is
+    # zero within 0.5 s of the block, and the robot drives again once the loop is back.
+    # The rotating circle keeps every robot moving, so a stop can only come from the freeze.
+    m = run_sim(
+        tmp_path,
+        "--formation",
+        "rotating-circle",
+        "--duration",
+        "30",
+        "--driver",
+        "serial-emulated",
+        "--freeze",
+        f"{FROZEN}@15:{FREEZE_S:g}",
+    )
+    log = (tmp_path / "logs" / f"{FROZEN}.log").read_text()
+    found = re.search(r"event loop blocked for [0-9.]+ s from unix time ([0-9.]+)", log)
+    assert found, log[-2000:]
+    frozen_at = float(found.group(1)) - m["started_at"]
+    t, col = read_trace(tmp_path / "trace.csv")
+    assert 2.0 < frozen_at < t[-1] - FREEZE_S - 3.0, f"froze at {frozen_at:.2f} s of the trace"
+    v, w = col[f"{FROZEN}_v"], col[f"{FROZEN}_w"]
+    before = (t > frozen_at - 1.0) & (t < frozen_at)
+    assert np.abs(v[before]).min() > 0.02, "the robot was not moving when its agent froze"
+    zero = np.flatnonzero((t >= frozen_at) & (v == 0.0) & (w == 0.0))
+    assert zero.size, "the OpenCR never saw a zero wheel goal while the agent was frozen"
+    stopped_after = float(t[zero[0]]) - frozen_at
+    assert stopped_after <= 0.5, f"zero wheel goal {stopped_after:.3f} s after the freeze"
+    held = (t >= t[zero[0]]) & (t < frozen_at + FREEZE_S)
+    assert np.abs(v[held]).max() == 0.0, "the robot moved again while its agent was frozen"
+    after = (t > frozen_at + FREEZE_S) & (t < frozen_at + FREEZE_S + 3.0)
+    assert np.abs(v[after]).max() > 0.02, "the robot did not drive again after the freeze"
