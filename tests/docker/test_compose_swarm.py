@@ -14,6 +14,7 @@ import csv
 import importlib.util
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -91,10 +92,27 @@ def figures(name: str, values: dict[str, Any]) -> None:
     print(f"\ncompose swarm {name}: {json.dumps(values)}", flush=True)
 
 
+def compose_tool_or_skip(tool: str) -> None:
+    """Whether `tool` (v2's `docker compose`, or 1.29's `docker-compose`) is installed; on CI
+    both must be (deploy/ci_docker_setup.sh installs them)."""
+    argv = tool.split()
+    present = shutil.which(argv[0]) is not None and (
+        subprocess.run([*argv, "version"], capture_output=True, check=False).returncode == 0
+    )
+    if present:
+        return
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"CI must run the compose swarm with `{tool}`, which is not installed")
+    pytest.skip(f"`{tool}` is not installed")
+
+
+@pytest.mark.parametrize("tool", ["docker compose", "docker-compose"], ids=["v2", "v1.29"])
 def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
-    engine: None, tmp_path: Path
+    engine: None, tool: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    project = f"swarmci{os.getpid()}"
+    compose_tool_or_skip(tool)
+    monkeypatch.setenv("SWARM_COMPOSE", tool)
+    project = f"swarmci{os.getpid()}{tool.count(' ')}"
     image = f"swarm-formation:{project}"
     robots = compose.robot_names()
     volumes_before = set(compose.run(["docker", "volume", "ls", "-q"]).split())
@@ -113,6 +131,7 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
         figures(
             "steady",
             {
+                "compose": " ".join(swarm.command),
                 "build_s": round(build_s, 1),
                 "up_s": round(up_s, 1),
                 "steady_max_error_m": m["summary"]["steady_max_error_m"],
