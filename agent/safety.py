@@ -31,6 +31,9 @@ Theory of operation.
   limits stay hard, and the result says `relaxed`. Nothing else can make it infeasible:
   while every h >= 0 and no other robot closes in by itself, standing still satisfies
   every barrier.
+- Walls and static obstacles (the swarm file's `[arena]`) add half-planes of the same
+  kind, each this robot's whole responsibility (agent.obstacles), so a robot tracking a
+  target past an obstacle never cuts the corner into it.
 - Deadlock escape. A symmetric encounter (two robots head-on, a ring of robots converging
   on one point) can freeze where the barriers cancel the nominal exactly. When the filtered
   point speed falls below `deadlock_ratio` of the nominal's while a barrier binds, the
@@ -52,6 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from agent.obstacles import StaticMap, static_halfplanes
 from swarm.config import LimitsSection, SafetySection, SwarmConfig
 from swarm.geometry import DiffDriveLimits, FloatArray, rot2, saturate_wheels
 
@@ -77,6 +81,7 @@ class SafetyParams:
     sensing_range_m: float = _SHIPPED.sensing_range_m
     deadlock_ratio: float = _SHIPPED.deadlock_ratio
     escape_angle_rad: float = math.radians(_SHIPPED.escape_angle_deg)
+    static: StaticMap | None = None  # the arena's walls and obstacles (agent.obstacles)
 
     @classmethod
     def from_config(cls, config: SwarmConfig) -> SafetyParams:
@@ -89,6 +94,9 @@ class SafetyParams:
             sensing_range_m=sf.sensing_range_m,
             deadlock_ratio=sf.deadlock_ratio,
             escape_angle_rad=math.radians(sf.escape_angle_deg),
+            static=StaticMap.from_arena(
+                config.arena, config.limits.robot_radius_m, sf.obstacle_clearance_m
+            ),
         )
 
     @property
@@ -370,7 +378,9 @@ def safe_command(
     z_nom = np.array([v_n, ahead * w_n])
     a_w, b_w = wheel_halfplanes(p.limits, ahead)
     bars = barrier_halfplanes(pose_a, others, p)
-    a_b, b_b, names, nearest = bars.a, bars.b, bars.names, bars.nearest_m
+    walls = static_halfplanes(pose_a, p.static, ahead, p.gamma, p.sensing_range_m)
+    a_b, b_b = np.concatenate([bars.a, walls.a]), np.concatenate([bars.b, walls.b])
+    names, nearest = bars.names + walls.names, bars.nearest_m
     if not names:
         return SafetyResult(v_n, w_n, (), nearest, False, False, False)
 

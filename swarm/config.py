@@ -182,6 +182,9 @@ class SafetySection(_Section):
     deadlock_ratio: Annotated[float, Field(gt=0, lt=1)] = 0.5
     escape_angle_deg: Annotated[float, Field(gt=0, lt=180)] = 80.0
     obstacle_memory_s: Positive = 5.0
+    # Kept between a robot's body and the arena's walls and obstacles, beyond its radius
+    # (less than the planners' margin, so the filter does not fight a planned path).
+    obstacle_clearance_m: NonNegative = 0.01
     velocity_window_s: Positive = 0.1
     # If > 0, pose frames (every robot) reach an agent at most this often (Zenoh ingress
     # downsampling; its own pose always at the full mocap rate). Off by default: on an
