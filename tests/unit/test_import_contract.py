@@ -59,6 +59,7 @@ PURE: tuple[str, ...] = (
     "agent.formation",
     "agent.tracking",
     "agent.safety",
+    "agent.obstacles",
     "agent.estimator",
     "agent.deadlock",
     "agent.navigate",
