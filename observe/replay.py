@@ -14,9 +14,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from observe.progress import Progress
 from observe.recording import iter_raw, time_range
 from swarm.bus import Bus, BusProfile, Token, open_bus
+from swarm.progress import Progress
 
 # Samples due within this much of now go out without yielding: sleeping per message would
 # cost more than the spacing of a 120 Hz pose burst.

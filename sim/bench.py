@@ -23,6 +23,7 @@ import tomli_w
 
 from sim.orchestrator import SimOptions, run_sim
 from swarm.config import default_config
+from swarm.progress import Progress
 
 FORMATIONS = (
     "f1-circle",
@@ -156,9 +157,11 @@ def run_bench(
     ]
     notes: dict[str, list[str]] = {}
     stalls: list[str] = []
-    for formation in formations:
+    progress = Progress("bench formations", len(formations) * len(VARIANTS), unit="runs")
+    for f_index, formation in enumerate(formations):
         runs: dict[str, Path] = {}
-        for variant in VARIANTS:
+        for v_index, variant in enumerate(VARIANTS):
+            progress.update(f_index * len(VARIANTS) + v_index)
             run = runs_dir / f"{formation}-{variant.name}"
             run.mkdir(parents=True, exist_ok=True)
             cfg = default_config(4)
@@ -195,6 +198,7 @@ def run_bench(
             if variant.name == "ours":  # the retiming notes of the continuous reference
                 notes[formation] = list(metrics.get("notes", []))
         comparison_figure(formation, runs, figures)
+    progress.close()
     if stalls:
         lines += ["", "## Runs where the simulated world fell behind real time", ""]
         lines += [

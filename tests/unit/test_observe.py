@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 
 from observe.channels import Decoder, peek_kind, raw_schema
-from observe.progress import Progress, format_line
 from observe.recording import McapRecording, iter_raw, read_config_text
 from observe.replay import replay_into
 from observe.view_model import SwarmModel
 from swarm.bus import MemoryBus
 from swarm.config import parse_config
+from swarm.progress import Progress, format_line
 from swarm.protocol import AgentState, Keys, LeaderState, Status, encode, pose_frame_messages
 
 KEYS = Keys("default")
