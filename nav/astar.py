@@ -1,9 +1,15 @@
 """A* on the inflated occupancy grid (report 3.3.3.2, eq. 3.24), then line of sight and fillets.
 
 The search is 8-connected with exact move costs (1 and sqrt 2 cells) and the octile distance
-as its heuristic, which is admissible and consistent, so the grid path is a shortest one.
-It is written by hand with `heapq`: scipy has Dijkstra on sparse graphs but no A*, and no
-grid A* package is among the project's dependencies.
+h as its heuristic, which is admissible and consistent, so the grid path is a shortest one.
+A* with a consistent heuristic is Dijkstra on the reduced costs w(u, v) - h(u) + h(v) >= 0:
+it settles the cells in the same order, a cell v at reduced distance f(v) - h(start). So the
+search runs scipy's compiled Dijkstra (`scipy.sparse.csgraph.dijkstra`) on the grid graph
+with those costs, with a `limit` on the reduced distance: A* would stop at the goal, the
+limit stops Dijkstra at f <= h(start) + limit, and the limit grows (doubling) until the
+goal is inside it. No grid A* package among the well-kept ones keeps exact octile costs
+(pyastar2d, for one, charges a diagonal move like a straight one), and a hand-written
+heapq A* in Python was four times slower (bench/results/navigation.md).
 
 The grid path is then shortened greedily (from each kept point, jump to the farthest later
 point the robot can reach in a straight line with the inflation radius of exact clearance),
@@ -12,15 +18,19 @@ and its corners are filleted by `nav.paths.smooth` within the same clearance.
 
 from __future__ import annotations
 
-import heapq
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from nav.map import ObstacleMap, OccupancyGrid, build_grid
 from nav.paths import PathSamples, polyline_length, smooth
 from swarm.geometry import FloatArray
+
+IntArray = np.ndarray[tuple[int, ...], np.dtype[np.int32]]
 
 SQRT2 = math.sqrt(2.0)
 # How far (cells) to look for a free cell next to a start or goal whose own cell is blocked
@@ -30,7 +40,7 @@ _ATTACH_CELLS = 3
 
 @dataclass(frozen=True)
 class AStarResult:
-    """A planned path, or why there is none (`reason`); `expanded` counts popped cells."""
+    """A planned path, or why there is none (`reason`); `expanded` counts settled cells."""
 
     ok: bool
     reason: str
@@ -44,72 +54,91 @@ class AStarResult:
         return self.path.length_m if self.path is not None else math.inf
 
 
+# The 8 moves as (rows, cols, cost), in the order of each cell's edges in `_grid_graph`.
+_MOVES = (
+    (0, -1, 1.0),
+    (0, 1, 1.0),
+    (-1, 0, 1.0),
+    (1, 0, 1.0),
+    (-1, -1, SQRT2),
+    (-1, 1, SQRT2),
+    (1, -1, SQRT2),
+    (1, 1, SQRT2),
+)
+
+
+@functools.lru_cache(maxsize=4)
+def _grid_graph(rows: int, cols: int) -> tuple[IntArray, IntArray]:
+    """The 8-connected graph's fixed structure (CSR indptr, indices) on a padded grid.
+
+    The grid is padded by one cell on each side; every real cell has its 8 neighbours as
+    edges, in `_MOVES` order, and the padding has none. Which edges are usable, and their
+    costs, change with each search: an edge into or out of a blocked cell costs infinity,
+    which Dijkstra never relaxes.
+    """
+    w = cols + 2
+    n = (rows + 2) * w
+    r, c = np.meshgrid(np.arange(1, rows + 1), np.arange(1, cols + 1), indexing="ij")
+    inner = (r * w + c).ravel()
+    offsets = np.array([dr * w + dc for dr, dc, _ in _MOVES])
+    degree = np.zeros(n, dtype=np.int64)
+    degree[inner] = len(_MOVES)
+    indptr = np.concatenate([[0], np.cumsum(degree)]).astype(np.int32)
+    indices = (inner[:, None] + offsets[None, :]).ravel().astype(np.int32)
+    for array in (indptr, indices):
+        array.flags.writeable = False
+    return indptr, indices
+
+
 def search(
     grid: OccupancyGrid, start: tuple[int, int], goal: tuple[int, int]
 ) -> tuple[list[tuple[int, int]] | None, int]:
-    """Cells from start to goal (both included) on free cells, or None; and the expansions."""
+    """Cells from start to goal (both included) on free cells, or None; and the settled cells."""
     rows, cols = grid.shape
-    # A border of blocked cells spares every neighbour a bounds check.
     w = cols + 2
     free = np.zeros((rows + 2, w), dtype=bool)
     free[1:-1, 1:-1] = ~grid.blocked
-    free_list = free.ravel().tolist()
     s = (start[0] + 1) * w + start[1] + 1
     g = (goal[0] + 1) * w + goal[1] + 1
-    if not (free_list[s] and free_list[g]):
+    if not (free.flat[s] and free.flat[g]):
         return None, 0
-    rr, cc = np.divmod(np.arange((rows + 2) * w), w)
-    dr = np.abs(rr - (goal[0] + 1))
-    dc = np.abs(cc - (goal[1] + 1))
-    heuristic = ((dr + dc) + (SQRT2 - 2.0) * np.minimum(dr, dc)).tolist()
-    moves = [
-        (-1, 1.0),
-        (1, 1.0),
-        (-w, 1.0),
-        (w, 1.0),
-        (-w - 1, SQRT2),
-        (-w + 1, SQRT2),
-        (w - 1, SQRT2),
-        (w + 1, SQRT2),
-    ]
-    # Blocked cells cost -1: no real cost is lower, so one comparison in the inner loop
-    # rejects a blocked neighbour, an already settled one (the heuristic is consistent), and
-    # a worse route alike.
-    cost = np.where(free.ravel(), math.inf, -1.0).tolist()
-    parent = [-1] * len(free_list)
-    closed = bytearray(len(free_list))
-    cost[s] = 0.0
-    # Ties on f go to the smaller h: the search then runs straight at the goal in the open.
-    heap: list[tuple[float, float, int]] = [(heuristic[s], heuristic[s], s)]
-    expanded = 0
-    push, pop = heapq.heappush, heapq.heappop
-    while heap:
-        _, _, node = pop(heap)
-        if closed[node]:
-            continue
-        closed[node] = 1
-        expanded += 1
-        if node == g:
+    dr = np.abs(np.arange(rows + 2) - (goal[0] + 1))[:, None]
+    dc = np.abs(np.arange(w) - (goal[1] + 1))[None, :]
+    h = (dr + dc) + (SQRT2 - 2.0) * np.minimum(dr, dc)
+    # The reduced cost of every edge, move by move on shifted views of the padded grid.
+    here_h, here_free = h[1:-1, 1:-1], free[1:-1, 1:-1]
+    reduced = np.empty((rows, cols, len(_MOVES)))
+    for k, (mr, mc, cost) in enumerate(_MOVES):
+        there = (slice(1 + mr, rows + 1 + mr), slice(1 + mc, cols + 1 + mc))
+        usable = here_free & free[there]
+        # Consistency makes each reduced cost >= 0; the clip only removes rounding below it.
+        reduced[:, :, k] = np.where(usable, np.maximum(cost + h[there] - here_h, 0.0), np.inf)
+    indptr, indices = _grid_graph(rows, cols)
+    n = free.size
+    graph = csr_matrix((reduced.ravel(), indices, indptr), shape=(n, n))
+    # The first limit admits paths 5 % longer than the heuristic; past a bound on any path
+    # in the grid (every free cell once, diagonally), search the whole component.
+    limit = max(2.0, 0.05 * float(h.flat[s]))
+    bound = SQRT2 * float(np.count_nonzero(here_free)) + float(h.flat[s])
+    settled = 0
+    while True:
+        dist, pred = dijkstra(
+            graph, indices=s, limit=limit if limit < bound else np.inf, return_predecessors=True
+        )
+        settled += int(np.count_nonzero(np.isfinite(dist)))
+        if math.isfinite(dist[g]) or limit >= bound:
             break
-        base = cost[node]
-        for step, length in moves:
-            nxt = node + step
-            c = base + length
-            if c < cost[nxt]:
-                cost[nxt] = c
-                parent[nxt] = node
-                h = heuristic[nxt]
-                push(heap, (c + h, h, nxt))
-    if not closed[g]:
-        return None, expanded
+        limit *= 2.0
+    if not math.isfinite(dist[g]):
+        return None, settled
     cells: list[tuple[int, int]] = []
     node = g
-    while node != -1:
+    while node >= 0:
         r, c = divmod(node, w)
         cells.append((r - 1, c - 1))
-        node = parent[node]
+        node = int(pred[node])
     cells.reverse()
-    return cells, expanded
+    return cells, settled
 
 
 def shortcut(points: FloatArray, obstacles: ObstacleMap, clearance_m: float) -> FloatArray:
@@ -121,7 +150,9 @@ def shortcut(points: FloatArray, obstacles: ObstacleMap, clearance_m: float) -> 
     i = 0
     while i < len(p) - 1:
         later = p[i + 1 :]
-        ok = obstacles.segment_clearance(np.repeat(p[i : i + 1], len(later), axis=0), later)
+        ok = obstacles.segment_clearance(
+            np.repeat(p[i : i + 1], len(later), axis=0), later, cap=clearance_m
+        )
         visible = np.flatnonzero(ok >= clearance_m - 1e-9)
         # The next grid point is always reachable (the grid is conservative); the farthest
         # visible one wins.
@@ -149,7 +180,7 @@ def _attach(
         return None
     centres = grid.centres(candidates)
     here = np.repeat(np.array([point], dtype=np.float64), len(centres), axis=0)
-    ok = obstacles.segment_clearance(here, centres) >= clearance_m - 1e-9
+    ok = obstacles.segment_clearance(here, centres, cap=clearance_m) >= clearance_m - 1e-9
     if not ok.any():
         return None
     dist = np.linalg.norm(centres - here, axis=1)
@@ -179,7 +210,7 @@ def plan(
                 f"the {name} ({point[0]:.3f}, {point[1]:.3f}) is {c:.3f} m from an obstacle or "
                 f"wall, closer than the inflation radius {inflation_m:.3f} m",
             )
-    direct = obstacles.segment_clearance(np.array([start]), np.array([goal]))[0]
+    direct = obstacles.segment_clearance(np.array([start]), np.array([goal]), cap=inflation_m)[0]
     if direct >= inflation_m:
         pts = np.array([start, goal], dtype=np.float64)
         return AStarResult(True, "straight line", pts, pts, smooth(pts, obstacles, inflation_m))

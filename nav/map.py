@@ -4,6 +4,13 @@ Clearance is the signed distance from a point to the nearest obstacle surface or
 positive in free space, negative inside an obstacle or outside the bounds. Every query is
 vectorised over points (numpy); circles and polygons are exact, never rasterised.
 
+Most queries only need to know whether the clearance reaches some threshold (a grid's
+blocking radius, a path's inflation). They pass it as `cap`: the answer is then
+min(clearance, cap), still exact, and a polygon is measured only from the points or segments
+inside its bounding box grown by `cap` (the box's distance bounds the polygon's from below).
+That is what makes a 10 m x 10 m grid at 5 cm cheap: each polygon sees the few hundred cells
+around it instead of all 40 000.
+
 The occupancy grid marks a cell blocked when its centre is closer than the inflation radius
 plus half a cell diagonal to anything. The extra half diagonal makes the grid conservative:
 clearance is 1-Lipschitz, so every point of a move between two free neighbouring centres
@@ -89,6 +96,11 @@ class Polygon:
     def edges(self) -> tuple[FloatArray, FloatArray]:
         return self.vertices, np.roll(self.vertices, -1, axis=0)
 
+    @cached_property
+    def bounds(self) -> tuple[FloatArray, FloatArray]:
+        """The bounding box's lower-left and upper-right corners."""
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
     def contains(self, points: FloatArray) -> BoolArray:
         """Even-odd rule; points on the boundary may go either way (their distance is 0)."""
         p = _as_points(points)[:, None, :]
@@ -121,6 +133,96 @@ class Polygon:
         return np.asarray(
             _cross(np.roll(v, 1, axis=0), v, np.roll(v, -1, axis=0)) > 0, dtype=np.bool_
         )
+
+
+@dataclass(frozen=True)
+class _PolygonSet:
+    """Every polygon's edges in one array, so that a query over all of them is a handful of
+    numpy operations (per-polygon results by `reduceat` over each polygon's run of edges)."""
+
+    a: FloatArray  # (E, 2) edge starts, which are the vertices
+    b: FloatArray  # (E, 2) edge ends
+    starts: np.ndarray[tuple[int, ...], np.dtype[np.intp]]  # (P,) each polygon's first edge
+    lo: FloatArray  # (P, 2) bounding boxes
+    hi: FloatArray
+
+    @classmethod
+    def of(cls, polygons: Sequence[Polygon]) -> _PolygonSet:
+        counts = [len(q.vertices) for q in polygons]
+        return cls(
+            np.vstack([q.edges[0] for q in polygons]),
+            np.vstack([q.edges[1] for q in polygons]),
+            np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp),
+            np.array([q.vertices.min(axis=0) for q in polygons]),
+            np.array([q.vertices.max(axis=0) for q in polygons]),
+        )
+
+    @property
+    def chunk(self) -> int:
+        """Rows per chunk, so a (rows x edges) temporary stays around a few MB."""
+        return max(1, _CHUNK_CELLS // len(self.a))
+
+    def near_points(self, p: FloatArray, cap: float) -> BoolArray:
+        """Points that may be within `cap` of some polygon (its bounding box grown by cap)."""
+        x, y = p[:, 0:1], p[:, 1:2]
+        lo, hi = self.lo - cap, self.hi + cap
+        near = (x >= lo[:, 0]) & (x <= hi[:, 0]) & (y >= lo[:, 1]) & (y <= hi[:, 1])
+        return np.asarray(near.any(axis=1), dtype=np.bool_)
+
+    def near_segments(self, a: FloatArray, b: FloatArray, cap: float) -> BoolArray:
+        """Segments that may come within `cap` of some polygon."""
+        lo, hi = self.lo - cap, self.hi + cap
+        top, bottom = np.maximum(a, b), np.minimum(a, b)
+        near = (
+            (top[:, 0:1] >= lo[:, 0])
+            & (bottom[:, 0:1] <= hi[:, 0])
+            & (top[:, 1:2] >= lo[:, 1])
+            & (bottom[:, 1:2] <= hi[:, 1])
+        )
+        return np.asarray(near.any(axis=1), dtype=np.bool_)
+
+    def contains(self, p: FloatArray) -> BoolArray:
+        """(n, P): even-odd rule per polygon, as `Polygon.contains`."""
+        a, b = self.a, self.b
+        py = p[:, 1:2]
+        straddles = (a[:, 1] > py) != (b[:, 1] > py)
+        dy = np.where(b[:, 1] != a[:, 1], b[:, 1] - a[:, 1], 1.0)
+        x_at = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / dy
+        crossings = (straddles & (p[:, 0:1] < x_at)).astype(np.int32)
+        return np.asarray(np.add.reduceat(crossings, self.starts, axis=1) % 2 == 1, dtype=np.bool_)
+
+    def signed_distance(self, p: FloatArray) -> FloatArray:
+        """(n,): the smallest signed distance to any polygon."""
+        out = np.empty(len(p))
+        for i in range(0, len(p), self.chunk):
+            q = p[i : i + self.chunk]
+            d = np.minimum.reduceat(
+                point_segment_distance(q[:, None, :], self.a, self.b), self.starts, axis=1
+            )
+            out[i : i + self.chunk] = np.where(self.contains(q), -d, d).min(axis=1)
+        return out
+
+    def segment_clearance(self, a: FloatArray, b: FloatArray) -> FloatArray:
+        """(n,): per segment, the smallest over polygons of: its distance to the polygon, 0 if
+        it crosses an edge, minus that distance if an end is inside."""
+        out = np.empty(len(a))
+        for i in range(0, len(a), self.chunk):
+            pa, pb = a[i : i + self.chunk, None, :], b[i : i + self.chunk, None, :]
+            hit = np.logical_or.reduceat(
+                segments_cross(pa, pb, self.a, self.b), self.starts, axis=1
+            )
+            d = np.minimum(
+                np.minimum(
+                    point_segment_distance(pa, self.a, self.b),
+                    point_segment_distance(pb, self.a, self.b),
+                ),
+                point_segment_distance(self.a[None, :, :], pa, pb),
+            )
+            d = np.minimum.reduceat(d, self.starts, axis=1)
+            inside = self.contains(pa[:, 0]) | self.contains(pb[:, 0])
+            v = np.where(hit | inside, np.where(inside, -d, 0.0), d)
+            out[i : i + self.chunk] = v.min(axis=1)
+        return out
 
 
 @dataclass(frozen=True)
@@ -189,26 +291,36 @@ class ObstacleMap:
             dtype=np.float64,
         )
 
-    def obstacle_clearance(self, points: FloatArray) -> FloatArray:
-        """Signed distance to the nearest obstacle surface (+inf with no obstacle)."""
+    @cached_property
+    def _polygon_set(self) -> _PolygonSet | None:
+        return _PolygonSet.of(self.polygons) if self.polygons else None
+
+    def obstacle_clearance(self, points: FloatArray, cap: float = math.inf) -> FloatArray:
+        """Signed distance to the nearest obstacle surface, min'ed with `cap` (module doc)."""
         p = _as_points(points)
-        out = np.full(len(p), np.inf)
+        out = np.full(len(p), cap, dtype=np.float64)
         if len(self.circles):
             c = self.circles
-            d = np.linalg.norm(p[:, None, :] - c[None, :, :2], axis=2) - c[None, :, 2]
+            d = np.hypot(p[:, 0:1] - c[:, 0], p[:, 1:2] - c[:, 1]) - c[:, 2]
             out = np.minimum(out, d.min(axis=1))
-        for poly in self.polygons:
-            out = np.minimum(out, poly.signed_distance(p))
+        polys = self._polygon_set
+        if polys is not None and len(p):
+            near = polys.near_points(p, cap)
+            if near.all():
+                out = np.minimum(out, polys.signed_distance(p))
+            elif near.any():
+                out[near] = np.minimum(out[near], polys.signed_distance(p[near]))
         return out
 
-    def clearance(self, points: FloatArray) -> FloatArray:
-        """Signed distance to the nearest obstacle or wall; vectorised, chunked for big grids."""
+    def clearance(self, points: FloatArray, cap: float = math.inf) -> FloatArray:
+        """Signed distance to the nearest obstacle or wall, min'ed with `cap`; chunked."""
         p = _as_points(points)
         edges = max(1, len(self.circles) + sum(len(q.vertices) for q in self.polygons))
         step = max(1, _CHUNK_CELLS // edges)
         parts = [
             np.minimum(
-                self.wall_clearance(p[i : i + step]), self.obstacle_clearance(p[i : i + step])
+                self.wall_clearance(p[i : i + step]),
+                self.obstacle_clearance(p[i : i + step], cap),
             )
             for i in range(0, len(p), step)
         ]
@@ -249,8 +361,8 @@ class ObstacleMap:
 
     # ---- segments ----
 
-    def segment_clearance(self, a: FloatArray, b: FloatArray) -> FloatArray:
-        """Smallest clearance along each segment a[k]-b[k].
+    def segment_clearance(self, a: FloatArray, b: FloatArray, cap: float = math.inf) -> FloatArray:
+        """Smallest clearance along each segment a[k]-b[k], min'ed with `cap` (module doc).
 
         Exact wherever it is positive; a segment that touches or enters an obstacle gets a
         value <= 0 (the deepest endpoint's, or 0), which is all a collision test needs.
@@ -258,29 +370,18 @@ class ObstacleMap:
         a = _as_points(a)
         b = _as_points(b)
         # The walls' clearance is linear along a segment, so its minimum is at an end.
-        out = np.minimum(self.wall_clearance(a), self.wall_clearance(b))
+        out = np.minimum(np.minimum(self.wall_clearance(a), self.wall_clearance(b)), cap)
         if len(self.circles):
             c = self.circles
             d = point_segment_distance(c[None, :, :2], a[:, None, :], b[:, None, :])
             out = np.minimum(out, (d - c[None, :, 2]).min(axis=1))
-        for poly in self.polygons:
-            out = np.minimum(out, self._segment_polygon(a, b, poly))
-        return out
-
-    def _segment_polygon(self, a: FloatArray, b: FloatArray, poly: Polygon) -> FloatArray:
-        ea, eb = poly.edges
-        out = np.empty(len(a))
-        step = max(1, _CHUNK_CELLS // len(ea))
-        for i in range(0, len(a), step):
-            pa, pb = a[i : i + step, None, :], b[i : i + step, None, :]
-            hit = segments_cross(pa, pb, ea, eb).any(axis=1)
-            d = np.minimum(
-                point_segment_distance(pa, ea, eb).min(axis=1),
-                point_segment_distance(pb, ea, eb).min(axis=1),
-            )
-            d = np.minimum(d, point_segment_distance(poly.vertices[None, :, :], pa, pb).min(axis=1))
-            inside = poly.contains(a[i : i + step]) | poly.contains(b[i : i + step])
-            out[i : i + step] = np.where(hit | inside, np.where(inside, -d, 0.0), d)
+        polys = self._polygon_set
+        if polys is not None and len(a):
+            near = polys.near_segments(a, b, cap)
+            if near.all():
+                out = np.minimum(out, polys.segment_clearance(a, b))
+            elif near.any():
+                out[near] = np.minimum(out[near], polys.segment_clearance(a[near], b[near]))
         return out
 
     def polyline_clearance(self, points: FloatArray) -> float:
@@ -298,7 +399,9 @@ class OccupancyGrid:
     origin: tuple[float, float]
     resolution: float
     inflation_m: float
-    clearance: FloatArray  # (rows, cols) exact clearance of each cell centre
+    # (rows, cols): each cell centre's exact clearance, capped at the blocking radius
+    # (inflation + half a cell diagonal): the grid needs nothing above it.
+    clearance: FloatArray
     blocked: BoolArray  # (rows, cols)
 
     @property
@@ -330,7 +433,12 @@ class OccupancyGrid:
 
 
 def build_grid(obstacles: ObstacleMap, resolution: float, inflation_m: float) -> OccupancyGrid:
-    """The occupancy grid of `obstacles`, inflated by `inflation_m` (robot radius + margin)."""
+    """The occupancy grid of `obstacles`, inflated by `inflation_m` (robot radius + margin).
+
+    Each obstacle is measured exactly, but only on the window of cells within the blocking
+    radius of its bounding box: a cell outside every window is free of all obstacles, and
+    only the walls (two 1-D distances) are computed everywhere.
+    """
     if not resolution > 0:
         raise ValueError("grid resolution must be > 0")
     if inflation_m < 0:
@@ -339,9 +447,36 @@ def build_grid(obstacles: ObstacleMap, resolution: float, inflation_m: float) ->
     rows = math.floor(obstacles.height / resolution) + 1
     xs = obstacles.x_min + resolution * np.arange(cols)
     ys = obstacles.y_min + resolution * np.arange(rows)
-    gx, gy = np.meshgrid(xs, ys)
-    clearance = obstacles.clearance(np.column_stack([gx.ravel(), gy.ravel()])).reshape(rows, cols)
-    blocked = clearance < inflation_m + resolution * math.sqrt(0.5)
+    blocking = inflation_m + resolution * math.sqrt(0.5)
+    wall_x = np.minimum(xs - obstacles.x_min, obstacles.x_max - xs)
+    wall_y = np.minimum(ys - obstacles.y_min, obstacles.y_max - ys)
+    clearance = np.minimum(np.minimum(wall_y[:, None], wall_x[None, :]), blocking)
+    # One cell more than the blocking radius, so rounding at a window's edge loses nothing.
+    reach = blocking + resolution
+
+    def window(lo: FloatArray, hi: FloatArray) -> tuple[slice, slice, FloatArray] | None:
+        c0 = max(0, math.ceil((lo[0] - reach - obstacles.x_min) / resolution))
+        c1 = min(cols, math.floor((hi[0] + reach - obstacles.x_min) / resolution) + 1)
+        r0 = max(0, math.ceil((lo[1] - reach - obstacles.y_min) / resolution))
+        r1 = min(rows, math.floor((hi[1] + reach - obstacles.y_min) / resolution) + 1)
+        if c1 <= c0 or r1 <= r0:
+            return None
+        gx, gy = np.meshgrid(xs[c0:c1], ys[r0:r1])
+        return slice(r0, r1), slice(c0, c1), np.column_stack([gx.ravel(), gy.ravel()])
+
+    for cx, cy, r in obstacles.circles:
+        w = window(np.array([cx - r, cy - r]), np.array([cx + r, cy + r]))
+        if w is not None:
+            rs, cs, pts = w
+            d = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) - r
+            clearance[rs, cs] = np.minimum(clearance[rs, cs], d.reshape(clearance[rs, cs].shape))
+    for poly in obstacles.polygons:
+        w = window(*poly.bounds)
+        if w is not None:
+            rs, cs, pts = w
+            d = poly.signed_distance(pts)
+            clearance[rs, cs] = np.minimum(clearance[rs, cs], d.reshape(clearance[rs, cs].shape))
+    blocked = clearance < blocking
     return OccupancyGrid(
         origin=(obstacles.x_min, obstacles.y_min),
         resolution=resolution,

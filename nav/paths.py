@@ -90,19 +90,46 @@ class _Fillet:
         )
 
 
-def _fillet(p_prev: FloatArray, p: FloatArray, p_next: FloatArray, radius: float) -> _Fillet:
+def _fillets(p_prev: FloatArray, p: FloatArray, p_next: FloatArray, radii: FloatArray) -> _Fillets:
+    """The fillets of one corner for each radius: they differ only by scale about the corner."""
     u_in = (p - p_prev) / np.linalg.norm(p - p_prev)
     u_out = (p_next - p) / np.linalg.norm(p_next - p)
     cross = float(u_in[0] * u_out[1] - u_in[1] * u_out[0])
     turn = math.atan2(cross, float(np.dot(u_in, u_out)))
     side = 1.0 if turn > 0 else -1.0
-    t = radius * math.tan(abs(turn) / 2)
+    r = np.asarray(radii, dtype=np.float64).reshape(-1, 1)
+    t = r * math.tan(abs(turn) / 2)
     t1 = p - t * u_in
     t2 = p + t * u_out
     normal = side * np.array([-u_in[1], u_in[0]])
-    centre = t1 + radius * normal
-    start = math.atan2(t1[1] - centre[1], t1[0] - centre[0])
-    return _Fillet(t1, t2, centre, radius, start, turn)
+    centre = t1 + r * normal
+    # The arc starts where the radius from its centre is -normal, whatever the radius.
+    start = math.atan2(-normal[1], -normal[0])
+    return _Fillets(t1, t2, centre, r[:, 0], start, turn)
+
+
+@dataclass(frozen=True)
+class _Fillets:
+    t1: FloatArray  # (k, 2)
+    t2: FloatArray
+    centre: FloatArray
+    radius: FloatArray  # (k,)
+    start_angle: float
+    sweep: float
+
+    def pick(self, k: int) -> _Fillet:
+        return _Fillet(
+            self.t1[k],
+            self.t2[k],
+            self.centre[k],
+            float(self.radius[k]),
+            self.start_angle,
+            self.sweep,
+        )
+
+
+def _fillet(p_prev: FloatArray, p: FloatArray, p_next: FloatArray, radius: float) -> _Fillet:
+    return _fillets(p_prev, p, p_next, np.array([radius])).pick(0)
 
 
 def _turn_angle(p_prev: FloatArray, p: FloatArray, p_next: FloatArray) -> float:
@@ -188,28 +215,25 @@ def _best_fillet(
         return None
     if obstacles is None:
         return _fillet(p_prev, p, p_next, r_max)
-    radii = r_max * _RADIUS_LADDER
-    radii = radii[radii > _MIN_RADIUS_M]
-    first = _fillet(p_prev, p, p_next, r_max)
-    n = max(2, math.ceil(abs(first.sweep) * r_max / (step_m / 2)) + 1)
-    arcs = [_fillet(p_prev, p, p_next, float(r)) for r in radii]
-    u = np.linspace(0.0, 1.0, n)
-    angles = np.array([f.start_angle + u * f.sweep for f in arcs])
-    centres = np.array([f.centre for f in arcs])
+    ladder = r_max * _RADIUS_LADDER
+    radii = np.asarray(ladder[ladder > _MIN_RADIUS_M], dtype=np.float64)
+    arcs = _fillets(p_prev, p, p_next, radii)
+    n = max(2, math.ceil(abs(arcs.sweep) * r_max / (step_m / 2)) + 1)
+    angles = arcs.start_angle + np.linspace(0.0, 1.0, n) * arcs.sweep
     pts = np.stack(
         [
-            centres[:, 0:1] + radii[:, None] * np.cos(angles),
-            centres[:, 1:2] + radii[:, None] * np.sin(angles),
+            arcs.centre[:, 0:1] + radii[:, None] * np.cos(angles),
+            arcs.centre[:, 1:2] + radii[:, None] * np.sin(angles),
         ],
         axis=-1,
     ).reshape(-1, 2)
     # Clearance is 1-Lipschitz: every point of an arc is within half a sample spacing (of
     # arc length) of a checked one, so that much more clearance covers the whole arc.
-    spacing = np.abs(first.sweep) * radii / (n - 1)
-    least = obstacles.clearance(pts).reshape(len(radii), n).min(axis=1)
-    ok = least >= clearance_m + 0.5 * spacing + 1e-9
-    good = np.flatnonzero(ok)
-    return arcs[int(good[0])] if len(good) else None
+    spacing = np.abs(arcs.sweep) * radii / (n - 1)
+    needed = clearance_m + 0.5 * spacing + 1e-9
+    least = obstacles.clearance(pts, cap=float(needed.max())).reshape(len(radii), n).min(axis=1)
+    good = np.flatnonzero(least >= needed)
+    return arcs.pick(int(good[0])) if len(good) else None
 
 
 def _assemble(
@@ -236,20 +260,30 @@ def _assemble(
     kappa = np.concatenate(k_list) if k_list else np.zeros(0)
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
-    heading = np.zeros(len(pts))
-    bset = set(breaks)
-    for i in range(len(pts)):
-        # Heading of the motion leaving a sample; the last sample of a piece keeps the
-        # heading it arrived with.
-        j = i + 1
-        if j < len(pts) and j not in bset and seg[i] > 1e-12:
-            d = pts[j] - pts[i]
-        elif i > 0 and i not in bset and seg[i - 1] > 1e-12:
-            d = pts[i] - pts[i - 1]
-        elif j < len(pts) and seg[i] > 1e-12:
-            d = pts[j] - pts[i]
-        else:
-            heading[i] = heading[i - 1] if i else 0.0
-            continue
-        heading[i] = math.atan2(float(d[1]), float(d[0]))
+    heading = _headings(pts, seg, breaks)
     return PathSamples(s, pts[:, 0].copy(), pts[:, 1].copy(), heading, kappa, tuple(breaks))
+
+
+def _headings(pts: FloatArray, seg: FloatArray, breaks: list[int]) -> FloatArray:
+    """Heading of the motion leaving each sample; the last sample of a piece keeps the one
+    it arrived with, and a sample with no motion either way keeps the previous heading."""
+    n = len(pts)
+    is_break = np.zeros(n, dtype=bool)
+    is_break[breaks] = True
+    moves_on = np.zeros(n, dtype=bool)
+    moves_on[:-1] = seg > 1e-12
+    came = np.zeros(n, dtype=bool)
+    came[1:] = seg > 1e-12
+    next_in_piece = np.zeros(n, dtype=bool)
+    next_in_piece[:-1] = ~is_break[1:]
+    forward = moves_on & next_in_piece
+    backward = ~forward & came & ~is_break
+    forward |= ~backward & moves_on
+    d = np.zeros((n, 2))
+    step = np.diff(pts, axis=0)
+    d[:-1][forward[:-1]] = step[forward[:-1]]
+    d[1:][backward[1:]] = step[backward[1:]]
+    known = forward | backward
+    own = np.arctan2(d[:, 1], d[:, 0])
+    last = np.maximum.accumulate(np.where(known, np.arange(n), -1))
+    return np.asarray(np.where(last >= 0, own[np.maximum(last, 0)], 0.0), dtype=np.float64)

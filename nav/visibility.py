@@ -87,7 +87,9 @@ def graph_nodes(
             parts.append(_corner_nodes(v[i - 1], v[i], v[(i + 1) % len(v)], clearance_m, sides))
     nodes = np.vstack(parts)
     if len(nodes):
-        nodes = nodes[obstacles.clearance(nodes) >= clearance_m - _EDGE_TOLERANCE_M]
+        nodes = nodes[
+            obstacles.clearance(nodes, cap=clearance_m) >= clearance_m - _EDGE_TOLERANCE_M
+        ]
     return nodes
 
 
@@ -103,7 +105,10 @@ def shortest_path(
     )
     n = len(nodes)
     i, j = np.triu_indices(n, k=1)
-    ok = obstacles.segment_clearance(nodes[i], nodes[j]) >= clearance_m - _EDGE_TOLERANCE_M
+    ok = (
+        obstacles.segment_clearance(nodes[i], nodes[j], cap=clearance_m)
+        >= clearance_m - _EDGE_TOLERANCE_M
+    )
     i, j = i[ok], j[ok]
     w = np.linalg.norm(nodes[i] - nodes[j], axis=1)
     graph = csr_matrix(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import heapq
 import itertools
 import math
 import tomllib
@@ -13,7 +14,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from nav import astar
-from nav.map import ObstacleMap, Polygon, build_grid
+from nav.map import ObstacleMap, OccupancyGrid, Polygon, build_grid
 from nav.paths import polyline_length
 from nav.scenario import parse_scenario
 from nav.visibility import shortest_path
@@ -135,7 +136,57 @@ def test_search_finds_an_optimal_grid_path() -> None:
     assert cells is not None
     length = sum(math.dist(a, b) for a, b in itertools.pairwise(cells))
     assert length == pytest.approx(7 * math.sqrt(2) + 7)
-    assert expanded <= 30  # the heuristic leads it straight there
+    # The heuristic focuses it: plain Dijkstra would settle every cell nearer than the goal.
+    rows, cols = grid.shape
+    r, c = np.meshgrid(np.arange(rows) - 1, np.arange(cols) - 1, indexing="ij")
+    octile = np.abs(r) + np.abs(c) + (math.sqrt(2) - 2) * np.minimum(np.abs(r), np.abs(c))
+    assert expanded < 0.5 * np.count_nonzero(octile <= length)
+
+
+def _dijkstra_cost(blocked: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> float:
+    """A plain heapq Dijkstra on the same 8-connected grid, as the reference."""
+    rows, cols = blocked.shape
+    best = {start: 0.0}
+    heap = [(0.0, start)]
+    while heap:
+        d, (r, c) = heapq.heappop(heap)
+        if (r, c) == goal:
+            return d
+        if d > best[(r, c)]:
+            continue
+        for dr, dc in itertools.product((-1, 0, 1), repeat=2):
+            nr, nc = r + dr, c + dc
+            if (dr or dc) and 0 <= nr < rows and 0 <= nc < cols and not blocked[nr, nc]:
+                nd = d + math.hypot(dr, dc)
+                if nd < best.get((nr, nc), math.inf):
+                    best[(nr, nc)] = nd
+                    heapq.heappush(heap, (nd, (nr, nc)))
+    return math.inf
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 0.45))
+@settings(max_examples=40, deadline=None)
+def test_search_is_optimal_on_random_grids(seed: int, density: float) -> None:
+    """The search's path is 8-connected on free cells and as short as plain Dijkstra's;
+    it finds none exactly when there is none."""
+    rng = np.random.default_rng(seed)
+    rows, cols = int(rng.integers(2, 30)), int(rng.integers(2, 30))
+    blocked = rng.random((rows, cols)) < density
+    start = (int(rng.integers(rows)), int(rng.integers(cols)))
+    goal = (int(rng.integers(rows)), int(rng.integers(cols)))
+    blocked[start] = blocked[goal] = False
+    grid = OccupancyGrid((0.0, 0.0), 1.0, 0.0, np.zeros((rows, cols)), blocked)
+    cells, _ = astar.search(grid, start, goal)
+    expected = _dijkstra_cost(blocked, start, goal)
+    if not math.isfinite(expected):
+        assert cells is None
+        return
+    assert cells is not None
+    assert cells[0] == start and cells[-1] == goal
+    assert not any(blocked[r, c] for r, c in cells)
+    assert all(max(abs(a[0] - b[0]), abs(a[1] - b[1])) == 1 for a, b in itertools.pairwise(cells))
+    length = sum(math.dist(a, b) for a, b in itertools.pairwise(cells))
+    assert length == pytest.approx(expected, abs=1e-9)
 
 
 def test_a_bad_scenario_names_the_field() -> None:

@@ -130,6 +130,20 @@ def test_grid_is_conservative(resolution: float, inflation: float) -> None:
     margin = inflation + resolution * math.sqrt(0.5)
     assert np.all(c[~g.blocked] >= margin)
     assert np.all(c[g.blocked] < margin)
+    # The grid keeps each centre's clearance up to the blocking radius, exactly.
+    assert g.clearance == pytest.approx(np.minimum(c, margin))
     x, y = g.centre(rows - 1, cols - 1)
     assert x <= MAP.x_max + 1e-9 and y <= MAP.y_max + 1e-9
     assert g.cell_of(x, y) == (rows - 1, cols - 1)
+
+
+@given(st.lists(points, min_size=1, max_size=30), st.floats(0.0, 1.5))
+@settings(max_examples=100, deadline=None)
+def test_a_capped_query_is_the_exact_one_capped(pts: list[tuple[float, float]], cap: float) -> None:
+    """`cap` only spares work: the answer is min(exact, cap), for points and segments."""
+    p = np.array(pts)
+    assert MAP.clearance(p, cap=cap) == pytest.approx(np.minimum(MAP.clearance(p), cap))
+    a, b = p, np.roll(p, 1, axis=0)
+    assert MAP.segment_clearance(a, b, cap=cap) == pytest.approx(
+        np.minimum(MAP.segment_clearance(a, b), cap)
+    )
