@@ -7,9 +7,9 @@ it settles the cells in the same order, a cell v at reduced distance f(v) - h(st
 search runs scipy's compiled Dijkstra (`scipy.sparse.csgraph.dijkstra`) on the grid graph
 with those costs, with a `limit` on the reduced distance: A* would stop at the goal, the
 limit stops Dijkstra at f <= h(start) + limit, and the limit grows (doubling) until the
-goal is inside it. No grid A* package among the well-kept ones keeps exact octile costs
-(pyastar2d, for one, charges a diagonal move like a straight one), and a hand-written
-heapq A* in Python was four times slower (bench/results/navigation.md).
+goal is inside it. A grid A* package would add a compiled dependency for no gain in
+semantics (pyastar2d, for one, prices a move by the weight of the cell it enters, not by its
+length), and the hand-written heapq A* this replaced took four times as long.
 
 The grid path is then shortened greedily (from each kept point, jump to the farthest later
 point the robot can reach in a straight line with the inflation radius of exact clearance),
