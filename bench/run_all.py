@@ -1,12 +1,13 @@
 """Runs every benchmark, one subprocess each, and says where each one wrote its results.
 
 Run: `make bench` (or `python bench/run_all.py [--only NAME,...] [--quick] [--list]`).
-The benches are bench/bench_*.py and `swarm bench formations`; each writes its own
-bench/results/*.md (see each file's docstring). A full run takes well over an hour on two
-cores, mostly the formations and the faults. `--quick` passes each bench's own shortening
-options (fewer seeds, shorter runs; two formations, written under runs/bench-quick); its
-figures are for a smoke check and the other benches still overwrite bench/results/*.md, so
-discard those with `git checkout bench/results` rather than committing them.
+The benches are bench/bench_*.py, `swarm bench formations` and `swarm bench navigation`;
+each writes its own bench/results/*.md (see each file's docstring). A full run takes well
+over an hour on two cores, mostly the formations and the faults. `--quick` passes each
+bench's own shortening options (fewer seeds, shorter runs; two formations, written under
+runs/bench-quick); its figures are for a smoke check and the other benches still overwrite
+bench/results/*.md, so discard those with `git checkout bench/results` rather than
+committing them.
 
 A bench that fails does not stop the others; the exit status is 1 if any failed.
 """
@@ -52,7 +53,12 @@ BENCHES = (
         "formations.md, formations/ (--quick: runs/bench-quick/)",
         ("--out", str(RESULTS)),
     ),
-    Bench("navigation", _script("navigation"), (), "navigation.md, navigation/"),
+    Bench(
+        "navigation",
+        (sys.executable, "-m", "swarm", "bench", "navigation"),
+        ("--repeats", "3"),
+        "navigation.md, navigation/",
+    ),
     Bench("recording", _script("recording"), ("--duration", "20"), "recording.md"),
     Bench("faults", _script("faults"), ("--quick",), "faults.md"),
 )

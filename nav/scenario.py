@@ -29,6 +29,8 @@ class NavScenario(BaseModel):
     margin_m: Annotated[float, Field(ge=0)] = 0.05
     resolution_m: Annotated[float, Field(gt=0)] = 0.05
     expect: Literal["arrive", "stuck"] = "arrive"
+    # Another scenario whose path this one's figure shows (the same experiment, changed).
+    compare: str = ""
 
     @property
     def inflation_m(self) -> float:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
@@ -209,6 +210,43 @@ def bench_formations(
     names = [n.strip() for n in only.split(",")] if only else list(FORMATIONS)
     report = run_bench(out, names, seed, duration, reuse)
     typer.echo(report.read_text())
+
+
+@bench_app.command("navigation")
+def bench_navigation(
+    out: Annotated[Path, typer.Option(help="Where navigation.md and its figures go.")] = Path(
+        "bench/results"
+    ),
+    scenarios: Annotated[
+        Path, typer.Option(help="The folder of the scenarios (nav-*.toml).")
+    ] = Path("bench/scenarios"),
+    only: Annotated[
+        str | None, typer.Option(help="Comma-separated scenario names (default: all nav-*).")
+    ] = None,
+    repeats: Annotated[
+        int, typer.Option(min=1, help="Timed runs of each planner (median and min reported).")
+    ] = 15,
+) -> None:
+    """The planners on the navigation scenarios: path length against the shortest, clearance,
+    planning time, and the agent's tracker driving the result. Exit 1 if a scenario misses
+    the issue's acceptance (timing aside: it depends on the machine's load)."""
+    from sim.navbench import TARGET_MS, Bench, run_bench, verdicts
+
+    names = [n.strip() for n in only.split(",") if n.strip()] if only else None
+    try:
+        result, outcomes = run_bench(Bench(scenarios, out, repeats), names)
+    except ValueError as exc:
+        typer.echo(f"bench navigation: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(result.read_text())
+    for o in outcomes:
+        if o.scenario.planner == "astar" and math.isfinite(o.plan_ms[0]):
+            typer.echo(
+                f"{o.scenario.name}: A* {o.plan_ms[0]:.1f} ms median, {o.plan_ms[1]:.1f} ms min "
+                f"(target {TARGET_MS:.0f} ms on the 10 m map)"
+            )
+    if verdicts(outcomes):
+        raise typer.Exit(1)
 
 
 def register(app: typer.Typer) -> None:

@@ -32,14 +32,12 @@ MAY_IMPORT: dict[str, tuple[str, ...]] = {
     "swarm": (),  # the kernel: no component
     # the Driver interface and its factory lookup; the planners for `swarm goto`
     "agent": ("swarm", "tb3_driver", "nav"),
-    "leader": ("swarm",),
+    "leader": ("swarm", "nav"),  # formations that navigate: the frame's path through the map
     "mocap_bridge": ("swarm",),  # a decoder: never the agent, the leader or the sim
     "tb3_driver": ("swarm",),  # the drivers: likewise
-    "sim": (
-        "swarm",
-        "nav",
-        "mocap_bridge",
-    ),  # its NatNet encoder; agent and leader run as processes
+    # its NatNet encoder; agent and leader run as processes, except the agent's pure tracker,
+    # which `swarm bench navigation` drives a robot with in-process
+    "sim": ("swarm", "nav", "mocap_bridge", "agent.tracking"),
     "doctor": ("swarm",),  # back ends' checks come through entry points
     "nav": ("swarm",),
     # recording, replay, plots and the live view: the sim's pure trace and figure code
@@ -173,7 +171,7 @@ def test_every_installed_package_is_in_the_table() -> None:
         ("tb3_driver.serial", "agent.tracking", "tb3_driver may import: swarm"),
         ("mocap_bridge.bridge", "leader.reference", "mocap_bridge may import: swarm"),
         ("tb3_driver.base", "sim.world", "tb3_driver.base imports sim.world"),
-        ("sim.world", "agent.runtime", "sim may import: swarm, nav, mocap_bridge"),
+        ("sim.world", "agent.runtime", "sim may import: swarm, nav, mocap_bridge, agent.tracking"),
     ],
 )
 def test_a_forbidden_import_is_named(importer: str, imported: str, expect: str) -> None:

@@ -1,24 +1,25 @@
-"""Navigation among obstacles: the planners on the bench scenarios (bench/scenarios/nav-*.toml).
+"""`swarm bench navigation`: the planners on the navigation scenarios (bench/scenarios/nav-*.toml).
 
-Run: `python bench/bench_navigation.py`; writes bench/results/navigation.md and a figure per
-scenario in bench/results/navigation/. For each scenario: the planned path's length against
-the visibility-graph shortest (nav.visibility, an independent reference), its minimum
-clearance, the planning time, and a closed-loop drive of the retimed trajectory by the agent's
-own tracker (agent.tracking) on an exact unicycle with the Burger's wheel limits, with the
-arena solid as in the sim world (sim.obstacles): time to goal, tracking error, final error
-and obstacle contacts. Target (issue 13): A* on a 10 m x 10 m map at 5 cm in <= 50 ms.
+For each scenario: the planned path's length against the visibility-graph shortest
+(nav.visibility, an independent reference), its minimum clearance, the planning time, and a
+closed-loop drive of the retimed trajectory by the agent's own tracker (agent.tracking, the
+one pure agent module the sim may import) on an exact unicycle with the Burger's wheel limits,
+with the arena solid as in the sim world (sim.obstacles): time to goal, tracking error, final
+error and obstacle contacts. The potential field's figures shade its potential and mark
+where it reported being stuck. Writes OUT/navigation.md and a figure per scenario in
+OUT/navigation/ (figures need matplotlib, the `figures` extra). Target (issue 13): A* on a
+10 m x 10 m map at 5 cm in <= 50 ms, grid included.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import platform
 import sys
 import time
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,11 +37,9 @@ from sim.obstacles import Bumpers
 from swarm.config import TrajectoryGains
 from swarm.geometry import BURGER, FloatArray, unicycle_step
 
-HERE = Path(__file__).resolve().parent
-SCENARIOS = HERE / "scenarios"
-RESULT = HERE / "results" / "navigation.md"
-FIGURES = HERE / "results" / "navigation"
 TARGET_MS = 50.0
+RESULT_NAME = "navigation.md"
+FIGURE_DIR = "navigation"
 CONTROL_DT = 0.02
 PLANT_SUBSTEPS = 4
 REPEATS = 15
@@ -55,12 +54,25 @@ class Outcome:
     length_m: float = math.nan
     shortest_m: float = math.nan
     min_clearance_m: float = math.nan
-    plan_ms: tuple[float, float] = (math.nan, math.nan)  # median, min
+    plan_ms: tuple[float, float] = (math.nan, math.nan)  # median, min; A*: grid included
     grid_ms: float = math.nan
     search_ms: float = math.nan
     expanded: int = 0
     drive: dict[str, float] = field(default_factory=dict)
     figure: str = ""
+
+
+@dataclass(frozen=True)
+class Bench:
+    """Where the scenarios are read and the report and its figures are written."""
+
+    scenarios: Path
+    out: Path
+    repeats: int = REPEATS
+
+    @property
+    def figures(self) -> Path:
+        return self.out / FIGURE_DIR
 
 
 def timed(fn: Callable[[], object], repeats: int = REPEATS) -> tuple[float, float]:
@@ -122,9 +134,20 @@ def drive(
     }, xy
 
 
-def load(name: str) -> NavScenario:
-    path = SCENARIOS / f"{name}.toml"
-    return parse_scenario(tomllib.loads(path.read_text()), path.name)
+def load(path: Path) -> NavScenario:
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path.name}: {exc}") from None
+    return parse_scenario(data, path.name)
+
+
+def have_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def figure_axes(scenario: NavScenario, title: str) -> tuple[Any, Any]:
@@ -154,64 +177,63 @@ def figure_axes(scenario: NavScenario, title: str) -> tuple[Any, Any]:
     return fig, ax
 
 
-def save(fig: Any, name: str) -> str:
+def save(fig: Any, bench: Bench, name: str) -> str:
     import matplotlib.pyplot as plt
 
-    FIGURES.mkdir(parents=True, exist_ok=True)
-    out = FIGURES / f"{name}.png"
+    bench.figures.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    fig.savefig(bench.figures / f"{name}.png", dpi=110)
     plt.close(fig)
-    return f"navigation/{name}.png"
+    return f"{FIGURE_DIR}/{name}.png"
 
 
-def run_astar(s: NavScenario) -> Outcome:
+def run_astar(s: NavScenario, bench: Bench) -> Outcome:
     m = s.obstacles()
-    grid_ms, _ = timed(lambda: build_grid(m, s.resolution_m, s.inflation_m), 5)
+    grid_ms, _ = timed(lambda: build_grid(m, s.resolution_m, s.inflation_m), bench.repeats)
     grid = build_grid(m, s.resolution_m, s.inflation_m)
     result = astar.plan(m, s.start_xy, s.goal_xy, s.inflation_m, grid=grid)
     if not result.ok or result.path is None:
         return Outcome(s, "failed", result.reason)
-    plan_ms = timed(lambda: astar.plan(m, s.start_xy, s.goal_xy, s.inflation_m, grid=grid))
-    cells = (grid.cell_of(*result.grid_path[1]), grid.cell_of(*result.grid_path[-2]))
-    search_ms, _ = timed(lambda: astar.search(grid, *cells))
+    # From the map alone, grid included: what the agent does for each plan.
+    plan_ms = timed(
+        lambda: astar.plan(m, s.start_xy, s.goal_xy, s.inflation_m, s.resolution_m),
+        bench.repeats,
+    )
+    search_ms = math.nan
+    if len(result.grid_path) > 2:
+        cells = (grid.cell_of(*result.grid_path[1]), grid.cell_of(*result.grid_path[-2]))
+        search_ms, _ = timed(lambda: astar.search(grid, *cells), bench.repeats)
     ref = shortest_path(m, s.start_xy, s.goal_xy, s.inflation_m)
     traj = retime(result.path, LIMITS, s.start_heading, s.goal_heading)
     stats, trail = drive(traj, m, s)
-    fig, ax = figure_axes(
-        s, f"{s.name}: A* (inflation {s.inflation_m:.3f} m, grid {s.resolution_m} m)"
-    )
-    blocked = np.ma.masked_where(~grid.blocked, grid.blocked.astype(float))
-    ax.imshow(
-        blocked,
-        origin="lower",
-        extent=(
-            grid.origin[0] - grid.resolution / 2,
-            grid.origin[0] + (grid.shape[1] - 0.5) * grid.resolution,
-            grid.origin[1] - grid.resolution / 2,
-            grid.origin[1] + (grid.shape[0] - 0.5) * grid.resolution,
-        ),
-        cmap="Greys",
-        alpha=0.25,
-        vmin=0,
-        vmax=1.5,
-    )
-    ax.plot(
-        result.grid_path[:, 0], result.grid_path[:, 1], ":", color="0.5", lw=1, label="A* grid path"
-    )
-    ax.plot(result.path.x, result.path.y, "-", color="tab:blue", lw=2, label="shortened + filleted")
-    ax.plot(
-        ref.points[:, 0],
-        ref.points[:, 1],
-        "--",
-        color="tab:green",
-        lw=1.2,
-        label="visibility-graph shortest",
-    )
-    ax.plot(
-        trail[:, 0], trail[:, 1], "-", color="tab:red", lw=0.8, label="robot (tracker, simulated)"
-    )
-    ax.legend(fontsize=7, loc="lower right")
+    figure = ""
+    if have_matplotlib():
+        fig, ax = figure_axes(
+            s, f"{s.name}: A* (inflation {s.inflation_m:.3f} m, grid {s.resolution_m} m)"
+        )
+        blocked = np.ma.masked_where(~grid.blocked, grid.blocked.astype(float))
+        ax.imshow(
+            blocked,
+            origin="lower",
+            extent=(
+                grid.origin[0] - grid.resolution / 2,
+                grid.origin[0] + (grid.shape[1] - 0.5) * grid.resolution,
+                grid.origin[1] - grid.resolution / 2,
+                grid.origin[1] + (grid.shape[0] - 0.5) * grid.resolution,
+            ),
+            cmap="Greys",
+            alpha=0.25,
+            vmin=0,
+            vmax=1.5,
+        )
+        gp = result.grid_path
+        ax.plot(gp[:, 0], gp[:, 1], ":", color="0.5", lw=1, label="A* grid path")
+        path = result.path
+        ax.plot(path.x, path.y, "-", color="tab:blue", lw=2, label="shortened + filleted")
+        draw_reference(ax, ref.points)
+        draw_trail(ax, trail)
+        ax.legend(fontsize=7, loc="lower right")
+        figure = save(fig, bench, s.name)
     return Outcome(
         s,
         "planned",
@@ -224,7 +246,24 @@ def run_astar(s: NavScenario) -> Outcome:
         search_ms,
         result.expanded,
         stats,
-        save(fig, s.name),
+        figure,
+    )
+
+
+def draw_reference(ax: Any, points: FloatArray) -> None:
+    ax.plot(
+        points[:, 0],
+        points[:, 1],
+        "--",
+        color="tab:green",
+        lw=1.2,
+        label="visibility-graph shortest",
+    )
+
+
+def draw_trail(ax: Any, trail: FloatArray) -> None:
+    ax.plot(
+        trail[:, 0], trail[:, 1], "-", color="tab:red", lw=0.8, label="robot (tracker, simulated)"
     )
 
 
@@ -248,51 +287,44 @@ def potential_image(
     ax.contourf(gx, gy, u.reshape(gx.shape), levels=30, cmap="Blues_r", alpha=0.55)
 
 
-def run_potential(s: NavScenario, compare: FloatArray | None = None) -> tuple[Outcome, FloatArray]:
+def run_potential(
+    s: NavScenario, bench: Bench, compare: FloatArray | None = None
+) -> tuple[Outcome, FloatArray]:
     m = s.obstacles()
     params = potential.PotentialParams()
     r = potential.plan(m, s.start_xy, s.goal_xy, BURGER.robot_radius_m, params)
     plan_ms = timed(
-        lambda: potential.plan(m, s.start_xy, s.goal_xy, BURGER.robot_radius_m, params), 5
+        lambda: potential.plan(m, s.start_xy, s.goal_xy, BURGER.robot_radius_m, params),
+        max(1, bench.repeats // 3),
     )
     ref = shortest_path(m, s.start_xy, s.goal_xy, BURGER.robot_radius_m)
-    fig, ax = figure_axes(s, f"{s.name}: potential field ({r.status})")
-    potential_image(ax, m, s, params)
-    if compare is not None:
-        ax.plot(compare[:, 0], compare[:, 1], ":", color="0.3", lw=1.2, label="case one's path")
-    ax.plot(r.path[:, 0], r.path[:, 1], "-", color="tab:blue", lw=2, label="potential field path")
-    ax.plot(
-        ref.points[:, 0],
-        ref.points[:, 1],
-        "--",
-        color="tab:green",
-        lw=1.2,
-        label="visibility-graph shortest",
-    )
     stats: dict[str, float] = {}
+    trail: FloatArray | None = None
     if r.arrived:
         path = smooth(r.path, m, BURGER.robot_radius_m, max_radius_m=0.2)
         traj = retime(path, LIMITS, s.start_heading, s.goal_heading)
         stats, trail = drive(traj, m, s)
-        ax.plot(
-            trail[:, 0],
-            trail[:, 1],
-            "-",
-            color="tab:red",
-            lw=0.8,
-            label="robot (tracker, simulated)",
-        )
-    else:
-        assert r.stuck_at is not None
-        ax.plot(*r.stuck_at, "X", color="red", ms=12, label="stuck (reported)")
-        ax.annotate(
-            "\n".join(_wrap(r.reason, 60)),
-            (0.02, 0.02),
-            xycoords="axes fraction",
-            fontsize=7,
-            color="darkred",
-        )
-    ax.legend(fontsize=7, loc="upper left")
+    figure = ""
+    if have_matplotlib():
+        fig, ax = figure_axes(s, f"{s.name}: potential field ({r.status})")
+        potential_image(ax, m, s, params)
+        if compare is not None:
+            ax.plot(compare[:, 0], compare[:, 1], ":", color="0.3", lw=1.2, label="compared path")
+        ax.plot(r.path[:, 0], r.path[:, 1], "-", color="tab:blue", lw=2, label="potential field")
+        draw_reference(ax, ref.points)
+        if trail is not None:
+            draw_trail(ax, trail)
+        elif r.stuck_at is not None:
+            ax.plot(*r.stuck_at, "X", color="red", ms=12, label="stuck (reported)")
+            ax.annotate(
+                "\n".join(_wrap(r.reason, 60)),
+                (0.02, 0.02),
+                xycoords="axes fraction",
+                fontsize=7,
+                color="darkred",
+            )
+        ax.legend(fontsize=7, loc="upper left")
+        figure = save(fig, bench, s.name)
     out = Outcome(
         s,
         r.status,
@@ -302,7 +334,7 @@ def run_potential(s: NavScenario, compare: FloatArray | None = None) -> tuple[Ou
         potential.min_clearance(m, r) - BURGER.robot_radius_m,
         plan_ms,
         drive=stats,
-        figure=save(fig, s.name),
+        figure=figure,
     )
     return out, r.path
 
@@ -318,19 +350,35 @@ def _wrap(text: str, width: int) -> list[str]:
     return [*lines, line]
 
 
-def run_quintic(s: NavScenario) -> Outcome:
-    import matplotlib.pyplot as plt
-
+def run_quintic(s: NavScenario, bench: Bench) -> Outcome:
     m = s.obstacles()
     pts = np.array([s.start_xy, s.goal_xy])
     path: PathSamples = smooth(pts, m, BURGER.robot_radius_m)
     plan_ms = timed(
         lambda: retime(
             smooth(pts, m, BURGER.robot_radius_m), LIMITS, s.start_heading, s.goal_heading
-        )
+        ),
+        bench.repeats,
     )
     traj = retime(path, LIMITS, s.start_heading, s.goal_heading)
     stats, trail = drive(traj, m, s)
+    figure = quintic_figure(s, bench, traj, trail) if have_matplotlib() else ""
+    return Outcome(
+        s,
+        "planned",
+        "straight line, quintic in arc length, quintic turns",
+        path.length_m,
+        math.dist(s.start_xy, s.goal_xy),
+        float(m.clearance(path.points).min()) - BURGER.robot_radius_m,
+        plan_ms,
+        drive=stats,
+        figure=figure,
+    )
+
+
+def quintic_figure(s: NavScenario, bench: Bench, traj: Trajectory, trail: FloatArray) -> str:
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(2, 2, figsize=(9, 6.5))
     a = axes[0, 0]
     a.plot(traj.x, traj.y, "-", color="tab:blue", lw=2, label="planned")
@@ -367,17 +415,7 @@ def run_quintic(s: NavScenario) -> Outcome:
     for a in axes[1]:
         a.set_xlabel("t [s]")
     fig.suptitle(f"{s.name}: quintic point to point", fontsize=10)
-    return Outcome(
-        s,
-        "planned",
-        "straight line, quintic in arc length, quintic turns",
-        path.length_m,
-        math.dist(s.start_xy, s.goal_xy),
-        float(m.clearance(path.points).min()) - BURGER.robot_radius_m,
-        plan_ms,
-        drive=stats,
-        figure=save(fig, s.name),
-    )
+    return save(fig, bench, s.name)
 
 
 def fmt(x: float, digits: int = 3) -> str:
@@ -403,11 +441,11 @@ COLUMNS = (
 )
 
 
-def report(outcomes: list[Outcome], load_avg: tuple[float, float, float]) -> str:
+def report(outcomes: Sequence[Outcome], load_avg: tuple[float, float, float]) -> str:
     lines = [
         "# Navigation among obstacles",
         "",
-        "`python bench/bench_navigation.py` on bench/scenarios/nav-*.toml (issue 13).",
+        "`swarm bench navigation` on bench/scenarios/nav-*.toml (issue 13).",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {sys.version.split()[0]}, "
         f"load average at start {load_avg[0]:.1f} (the machine is shared: times are upper bounds).",
         "",
@@ -416,8 +454,9 @@ def report(outcomes: list[Outcome], load_avg: tuple[float, float, float]) -> str
         "`min clear.` is the smallest exact clearance of the densely sampled (1 cm) path: from the",
         "robot's centre for A* (>= the inflation radius is required), from the robot's disc for",
         "the potential field and the quintic. `plan` is the median (min) over repeated runs of",
-        "the whole planner; for A* it excludes the grid (built once per map, `grid ms`) and",
-        "`search ms` is the A* search alone, median (the rest is line of sight and fillets).",
+        "the whole planner from the map; for A* that includes building the grid (`grid ms`",
+        "alone), and `search ms` is the A* search alone (the rest is line of sight and fillets);",
+        f"the target for the 10 m x 10 m map at 5 cm is {TARGET_MS:.0f} ms.",
         "The drive is the agent's tracker (agent/tracking.py) following the retimed trajectory on",
         "an exact unicycle with the Burger's wheel limits and solid obstacles, noiseless, 50 Hz.",
         "",
@@ -436,6 +475,14 @@ def report(outcomes: list[Outcome], load_avg: tuple[float, float, float]) -> str
             f"{fmt(d.get('final_error_m', math.nan), 4)} | "
             f"{fmt(d.get('max_tracking_error_m', math.nan))} | {contacts} |"
         )
+    failed = verdicts(outcomes)
+    lines += [
+        "",
+        "Acceptance (issue 13; A* within 5 % of the shortest with the inflation radius kept, "
+        "the potential field arriving or reporting its stuck case as expected, the robot "
+        "within 2 cm of the goal with no contact): " + ("all met." if not failed else "not met:"),
+        *(f"- {line}" for line in failed),
+    ]
     lines += ["", "## Scenarios", ""]
     for o in outcomes:
         lines += [
@@ -451,29 +498,75 @@ def report(outcomes: list[Outcome], load_avg: tuple[float, float, float]) -> str
     return "\n".join(lines) + "\n"
 
 
-def main() -> None:
-    argparse.ArgumentParser(
-        description="The navigation scenarios of bench/scenarios/nav-*.toml; writes "
-        "bench/results/navigation.md and a figure per scenario."
-    ).parse_args()
+def scenario_paths(folder: Path, only: Sequence[str] | None = None) -> list[Path]:
+    """The scenarios `nav-*.toml` of `folder` by name, or the ones named in `only`."""
+    found = {p.stem: p for p in sorted(folder.glob("nav-*.toml"), key=lambda p: p.stem)}
+    if only is None:
+        return list(found.values())
+    unknown = [n for n in only if n not in found]
+    if unknown:
+        raise ValueError(
+            f"no scenario {', '.join(unknown)} in {folder}; "
+            f"choose from {', '.join(found) or 'none (no nav-*.toml)'}"
+        )
+    return [found[n] for n in only]
+
+
+def run_bench(bench: Bench, only: Sequence[str] | None = None) -> tuple[Path, list[Outcome]]:
+    """Run the scenarios and write the report; returns its path and the outcomes.
+
+    A scenario that names another in `compare` is run after it (its figure shows the other
+    one's path), so a potential field's two cases read as one experiment.
+    """
     load_avg = os.getloadavg()
-    outcomes: list[Outcome] = []
-    outcomes.append(run_quintic(load("nav-quintic")))
-    for name in ("nav-astar", "nav-astar-10m"):
-        outcomes.append(run_astar(load(name)))
-    first, path_one = run_potential(load("nav-potential-case1"))
-    outcomes.append(first)
-    outcomes.append(run_potential(load("nav-potential-case2"), compare=path_one)[0])
-    outcomes.append(run_potential(load("nav-potential-trap"))[0])
-    text = report(outcomes, load_avg)
-    RESULT.write_text(text)
-    print(text)
-    ten = next(o for o in outcomes if o.scenario.name == "nav-astar-10m")
-    print(
-        f"A* 10 m x 10 m at 5 cm: median {ten.plan_ms[0]:.1f} ms, min {ten.plan_ms[1]:.1f} ms "
-        f"(target {TARGET_MS:.0f} ms)"
-    )
+    scenarios = [load(p) for p in scenario_paths(bench.scenarios, only)]
+    order = sorted(scenarios, key=lambda sc: (sc.compare != "", sc.name))
+    by_name = {sc.name: sc for sc in scenarios}
+    for sc in scenarios:
+        if sc.compare and sc.compare not in by_name:
+            if only is None:
+                raise ValueError(f"{sc.name}: compare: no scenario named {sc.compare!r}")
+            order.remove(sc)
+            order.append(sc)  # run alone, without the comparison
+    outcomes: dict[str, Outcome] = {}
+    paths: dict[str, FloatArray] = {}
+    for sc in order:
+        if sc.planner == "astar":
+            outcomes[sc.name] = run_astar(sc, bench)
+        elif sc.planner == "quintic":
+            outcomes[sc.name] = run_quintic(sc, bench)
+        else:
+            outcomes[sc.name], paths[sc.name] = run_potential(sc, bench, paths.get(sc.compare))
+    rank = {"quintic": 0, "astar": 1, "potential": 2}
+    ordered = [outcomes[sc.name] for sc in sorted(scenarios, key=lambda sc: rank[sc.planner])]
+    bench.out.mkdir(parents=True, exist_ok=True)
+    result = bench.out / RESULT_NAME
+    result.write_text(report(ordered, load_avg))
+    return result, ordered
 
 
-if __name__ == "__main__":
-    main()
+def verdicts(outcomes: Sequence[Outcome]) -> list[str]:
+    """What the issue asks of the scenarios that is not met, one line each (empty: all met)."""
+    out = []
+    for o in outcomes:
+        s = o.scenario
+        if s.planner == "potential":
+            expected = "arrived" if s.expect == "arrive" else "stuck"
+            if o.status != expected:
+                out.append(f"{s.name}: the potential field {o.status}, expected {expected}")
+            if o.status != "arrived":
+                continue
+        elif o.status != "planned":
+            out.append(f"{s.name}: {o.reason}")
+            continue
+        if s.planner == "astar":
+            if o.length_m > 1.05 * o.shortest_m:
+                out.append(f"{s.name}: {o.length_m / o.shortest_m:.3f} x the shortest (> 1.05)")
+            if o.min_clearance_m < s.inflation_m - 1e-9:
+                out.append(f"{s.name}: clearance {o.min_clearance_m:.3f} m < inflation")
+        final = o.drive.get("final_error_m", math.nan)
+        if not final <= 0.02:
+            out.append(f"{s.name}: the robot ended {final:.3f} m from the goal (> 0.02)")
+        if o.drive.get("contacts", 0.0) > 0:
+            out.append(f"{s.name}: {int(o.drive['contacts'])} obstacle contacts")
+    return out
