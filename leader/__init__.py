@@ -6,5 +6,6 @@ assignment: no I/O) and the thin runtime that publishes xi_d and its derivatives
 the pose frames `poses/*` only to gather and pace). The report's seven formations ship as
 data files in `leader/formations/`.
 
-May import: `swarm`.
+May import: `swarm`, and `nav` for a path segment planned through the swarm file's map
+(`leader.navigate`: the formation's footprint, shrinking through narrow passages).
 """

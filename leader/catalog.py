@@ -18,6 +18,7 @@ from leader.gather import GatherRule
 from leader.motions import Orbit, Segment, StepClock
 from leader.motions import Sequence as MotionSequence
 from leader.reference import Plan, Rotation, StaticPose
+from swarm.config import ArenaSection
 
 __all__ = ["FormationError", "builtin_names", "resolve", "shipped_files", "shipped_names"]
 
@@ -109,8 +110,14 @@ def _file_for(spec: str) -> Path | None:
     return None
 
 
-def resolve(spec: str, robots: Sequence[str], mode: str | None = None) -> Plan:
-    """The plan for `spec`; `mode` ("continuous" or "step") overrides the file's own."""
+def resolve(
+    spec: str,
+    robots: Sequence[str],
+    mode: str | None = None,
+    arena: ArenaSection | None = None,
+) -> Plan:
+    """The plan for `spec`; `mode` ("continuous" or "step") overrides the file's own, and a
+    path segment planned to a goal goes through `arena` (the swarm file's map)."""
     if mode is not None and mode not in MODES:
         raise FormationError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
     if not robots:
@@ -123,4 +130,4 @@ def resolve(spec: str, robots: Sequence[str], mode: str | None = None) -> Plan:
         raise FormationError(
             f"unknown formation {spec!r}: not a built-in ({known}) nor a formation file"
         )
-    return build_plan(load_formation_file(path), robots, mode)
+    return build_plan(load_formation_file(path), robots, mode, arena)

@@ -56,7 +56,7 @@ def describe(plan: Plan) -> dict[str, object]:
 def _load(config: Path, formation: str, mode: ModeChoice | None = None) -> tuple[SwarmConfig, Plan]:
     try:
         cfg = load_config(config)
-        plan = resolve(formation, cfg.robot_names, mode.value if mode else None)
+        plan = resolve(formation, cfg.robot_names, mode.value if mode else None, cfg.arena)
     except (ConfigError, FormationError) as exc:
         typer.echo(str(exc), err=True)
         raise typer.Exit(2) from None
@@ -152,11 +152,8 @@ def formations(
 ) -> None:
     """List the built-in and shipped formations with their (retimed) durations and notes."""
     try:
-        names = (
-            load_config(config).robot_names
-            if config
-            else [r["name"] for r in default_config(robots)["robots"]]
-        )
+        cfg = load_config(config) if config else None
+        names = cfg.robot_names if cfg else [r["name"] for r in default_config(robots)["robots"]]
     except ConfigError as exc:
         typer.echo(str(exc), err=True)
         raise typer.Exit(2) from None
@@ -167,7 +164,7 @@ def formations(
     failed = False
     for spec, origin in entries:
         try:
-            plan = resolve(spec, names, mode.value if mode else None)
+            plan = resolve(spec, names, mode.value if mode else None, cfg.arena if cfg else None)
         except FormationError as exc:
             failed = True
             rows.append({"name": spec, "origin": origin, "error": str(exc)})

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -49,6 +49,10 @@ from leader.motions import (
 from leader.motions import Sequence as MotionSequence
 from leader.reference import Plan, SegmentSpan, Vec4
 from swarm import graph as graphs
+from swarm.config import ArenaSection
+
+if TYPE_CHECKING:
+    from leader.navigate import FramePlan
 
 MIN_SAFE_SEPARATION_M = shapes.SAFE_SPACING_M
 
@@ -76,8 +80,48 @@ def _with(
     )
 
 
+@dataclass
+class _Map:
+    """The arena a planned path goes through, the template, and the plans already made (the
+    continuous and the step sequences plan the same segment from the same pose)."""
+
+    arena: ArenaSection | None
+    offsets: shapes.Offsets
+    planned: dict[tuple[int, Vec4], FramePlan]
+
+    def plan(self, k: int, where: str, cur: Vec4, seg: PathSegment) -> FramePlan:
+        key = (k, cur)
+        if key in self.planned:
+            return self.planned[key]
+        if self.arena is None:
+            raise FormationError(
+                f"{where}: planner = {seg.planner!r} needs a map: the swarm file has no [arena]"
+            )
+        assert seg.to is not None
+        # The planners (and scipy's graph search) load only for a file that plans a path.
+        from leader.navigate import plan_frame_path
+
+        try:
+            found = plan_frame_path(
+                self.arena,
+                cur,
+                seg.to,
+                self.offsets,
+                seg.speed_mps,
+                seg.heading,
+                seg.min_scale if seg.min_scale is not None else cur[3],
+                seg.margin_m,
+                seg.resolution_m,
+                MIN_SAFE_SEPARATION_M,
+            )
+        except ValueError as exc:
+            raise FormationError(f"{where}: {exc}") from None
+        self.planned[key] = found
+        return found
+
+
 def _segments(
-    spec: FormationFile, n_robots: int, mode: str, default_period: float
+    spec: FormationFile, n_robots: int, mode: str, default_period: float, world: _Map
 ) -> tuple[list[Segment], list[str]]:
     """The motion segments for `mode`, each starting where the previous one ended."""
     s0 = spec.start
@@ -131,6 +175,16 @@ def _segments(
                     f"absolute value (softness {seg.softness:g}), at most {dev:.3f} scale units "
                     "from eq. 4.2 and only near each cusp"
                 )
+        elif seg.points is None:
+            planned = world.plan(k, where, cur, seg)
+            path = planned.path
+            length = path.length
+            assert seg.to is not None
+            notes.append(
+                f"{where}: planned to ({seg.to[0]:g}, {seg.to[1]:g}), {planned.length_m:.2f} m; "
+                f"the robots keep {planned.min_body_clearance_m:.3f} m from every obstacle"
+            )
+            notes.extend(f"{where}: {n}" for n in planned.notes)
         else:
             try:
                 path = Waypoints(cur, tuple(seg.points), seg.speed_mps, seg.heading)
@@ -282,8 +336,14 @@ class _Timing:
     retimed_from: float | None = None
 
 
-def build_plan(spec: FormationFile, robots: Sequence[str], mode: str | None = None) -> Plan:
-    """The plan of `spec` for these robots, in `mode` (default: the file's own)."""
+def build_plan(
+    spec: FormationFile,
+    robots: Sequence[str],
+    mode: str | None = None,
+    arena: ArenaSection | None = None,
+) -> Plan:
+    """The plan of `spec` for these robots, in `mode` (default: the file's own); a planned
+    path segment goes through `arena` (the swarm file's map)."""
     name = spec.name or "formation"
     mode = mode or spec.mode
     if mode not in MODES:
@@ -294,9 +354,10 @@ def build_plan(spec: FormationFile, robots: Sequence[str], mode: str | None = No
     offsets = _template(spec, robots)
     limits = spec.limits.limits()
     notes: list[str] = []
+    world = _Map(arena, offsets, {})
 
     try:
-        cont_segs, seg_notes = _segments(spec, len(robots), "continuous", spec.step.period_s)
+        cont_segs, seg_notes = _segments(spec, len(robots), "continuous", spec.step.period_s, world)
         continuous = MotionSequence(name, tuple(cont_segs))
     except ValueError as exc:
         raise FormationError(f"{name}: {exc}") from None
@@ -312,7 +373,7 @@ def build_plan(spec: FormationFile, robots: Sequence[str], mode: str | None = No
         notes.extend(f"{name}: {n}" for n in seg_notes)
         timing = _continuous_timing(name, spec, cont_segs, continuous, offsets, limits)
     else:
-        timing = _step_timing(name, spec, len(robots), continuous, offsets, limits)
+        timing = _step_timing(name, spec, len(robots), continuous, offsets, limits, world)
     notes.extend(timing.notes)
 
     duration = timing.reference.duration_s
@@ -413,12 +474,13 @@ def _step_timing(
     continuous: MotionSequence,
     offsets: shapes.Offsets,
     limits: Limits,
+    world: _Map,
 ) -> _Timing:
     """The report's scheme: the frame jumps every period, rates zero, no retiming."""
     nominal = continuous.duration_s
     assert nominal is not None
     try:
-        step_segs, _ = _segments(spec, n_robots, "step", spec.step.period_s)
+        step_segs, _ = _segments(spec, n_robots, "step", spec.step.period_s, world)
         stepped = MotionSequence(name, tuple(step_segs))
     except ValueError as exc:
         raise FormationError(f"{name}: {exc}") from None

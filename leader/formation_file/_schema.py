@@ -137,12 +137,32 @@ class FlowerSegment(TurningSegment):
 
 
 class PathSegment(_Model):
+    """Through `points`, or planned to `to` through the swarm file's [arena] (`planner`)."""
+
     type: Literal["path"]
-    points: Annotated[list[Point], Field(min_length=1)]
+    points: Annotated[list[Point], Field(min_length=1)] | None = None
     speed_mps: Positive
     heading: Literal["fixed", "tangent"] = "fixed"
     ramp_s: Ramp = DEFAULT_RAMP_S
     step_period_s: Positive | None = None
+    planner: Literal["astar"] | None = None
+    to: Point | None = None
+    # The smallest frame scale allowed in a passage narrower than the formation; unset: the
+    # scale the segment starts at (no shrinking: a passage too narrow refuses the plan).
+    min_scale: Positive | None = None
+    margin_m: NonNegative = 0.05
+    resolution_m: Annotated[float, Field(gt=0, le=0.5)] = 0.05
+
+    @model_validator(mode="after")
+    def _points_or_goal(self) -> PathSegment:
+        planned = self.planner is not None or self.to is not None
+        if planned == (self.points is not None):
+            raise ValueError("give either points, or planner and to")
+        if planned and (self.planner is None or self.to is None):
+            raise ValueError('a planned path needs both planner (= "astar") and to = [x, y]')
+        if not planned and self.min_scale is not None:
+            raise ValueError("min_scale goes with a planned path (planner and to)")
+        return self
 
 
 SegmentSpec = Annotated[

@@ -67,6 +67,7 @@ PURE: tuple[str, ...] = (
     "leader.gather",
     "leader.pace",
     "leader.avoid",
+    "leader.navigate",
     "mocap_bridge.natnet",
     "mocap_bridge.session",
     "mocap_bridge.stats",
