@@ -140,10 +140,23 @@ def test_a_bad_planned_segment_names_the_field(change: dict[str, Any], message: 
     assert message in str(err.value) and "door.toml: segment.0" in str(err.value)
 
 
-def test_the_shipped_doorway_example_plans_through_its_swarm_file() -> None:
-    cfg = load_config(SCENARIOS / "doorway-swarm.toml")
-    spec = parse_formation(tomllib.loads((SCENARIOS / "formation-doorway-4.toml").read_text()))
+@pytest.mark.parametrize(
+    ("formation_file", "swarm_file", "least"),
+    [
+        ("formation-doorway-4.toml", "doorway-swarm.toml", 0.690),
+        ("formation-doorway-8.toml", "doorway-swarm-8.toml", 0.636),
+    ],
+)
+def test_the_doorway_examples_plan_through_their_swarm_files(
+    formation_file: str, swarm_file: str, least: float
+) -> None:
+    cfg = load_config(SCENARIOS / swarm_file)
+    spec = parse_formation(tomllib.loads((SCENARIOS / formation_file).read_text()))
     plan = build_plan(spec, cfg.robot_names, arena=cfg.arena)
-    _, xi, _ = sampled(plan)
-    assert xi[:, 3].min() < 0.8 and xi[-1, 3] == pytest.approx(1.0)
+    _, xi, targets = sampled(plan)
+    assert xi[:, 3].min() == pytest.approx(least, abs=2e-3) and xi[-1, 3] == pytest.approx(1.0)
+    assert cfg.arena is not None
+    body = ObstacleMap.from_arena(cfg.arena).clearance(targets.reshape(-1, 2))
+    assert body.min() - BURGER.robot_radius_m > 0.02
+    assert plan.min_separation_m >= 0.25
     assert math.isfinite(plan.duration_s or math.inf)
