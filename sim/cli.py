@@ -226,26 +226,34 @@ def bench_navigation(
     repeats: Annotated[
         int, typer.Option(min=1, help="Timed runs of each planner (median and min reported).")
     ] = 15,
+    formations: Annotated[
+        bool, typer.Option(help="Run the formation scenarios in the sim (minutes each).")
+    ] = True,
+    reuse: Annotated[
+        bool, typer.Option(help="Read the formation scenarios' earlier runs; run no sim.")
+    ] = False,
 ) -> None:
     """The planners on the navigation scenarios: path length against the shortest, clearance,
-    planning time, and the agent's tracker driving the result. Exit 1 if a scenario misses
-    the issue's acceptance (timing aside: it depends on the machine's load)."""
-    from sim.navbench import TARGET_MS, Bench, run_bench, verdicts
+    planning time, and the agent's tracker driving the result; and the formations through a
+    doorway in the sim. Exit 1 if a scenario misses the issue's acceptance (the planning
+    time aside: it depends on the machine's load)."""
+    from sim.errors import SimError
+    from sim.navbench import TARGET_MS, Bench, run_bench
 
     names = [n.strip() for n in only.split(",") if n.strip()] if only else None
     try:
-        result, outcomes = run_bench(Bench(scenarios, out, repeats), names)
-    except ValueError as exc:
+        result, results = run_bench(Bench(scenarios, out, repeats, formations, reuse), names)
+    except (ValueError, OSError, SimError) as exc:
         typer.echo(f"bench navigation: {exc}", err=True)
         raise typer.Exit(2) from None
     typer.echo(result.read_text())
-    for o in outcomes:
+    for o in results.planners:
         if o.scenario.planner == "astar" and math.isfinite(o.plan_ms[0]):
             typer.echo(
                 f"{o.scenario.name}: A* {o.plan_ms[0]:.1f} ms median, {o.plan_ms[1]:.1f} ms min "
                 f"(target {TARGET_MS:.0f} ms on the 10 m map)"
             )
-    if verdicts(outcomes):
+    if results.verdicts():
         raise typer.Exit(1)
 
 

@@ -18,7 +18,6 @@ import os
 import platform
 import sys
 import time
-import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +32,18 @@ from nav.paths import PathSamples, smooth
 from nav.quintic import MotionLimits, Trajectory, retime
 from nav.scenario import NavScenario, parse_scenario
 from nav.visibility import shortest_path
+from sim.navformations import (
+    MAX_FULL_SIZE_ERROR_M,
+    FormationOutcome,
+    FormationRun,
+    formation_table,
+    formation_verdicts,
+    is_formation_run,
+    load_run_folder,
+    parse_formation_run,
+    read_toml,
+    run_formation,
+)
 from sim.obstacles import Bumpers
 from swarm.config import TrajectoryGains
 from swarm.geometry import BURGER, FloatArray, unicycle_step
@@ -44,6 +55,15 @@ CONTROL_DT = 0.02
 PLANT_SUBSTEPS = 4
 REPEATS = 15
 LIMITS = MotionLimits()
+
+
+@dataclass(frozen=True)
+class Results:
+    planners: list[Outcome]
+    formations: list[FormationOutcome]
+
+    def verdicts(self) -> list[str]:
+        return verdicts(self.planners) + formation_verdicts(self.formations)
 
 
 @dataclass
@@ -64,11 +84,14 @@ class Outcome:
 
 @dataclass(frozen=True)
 class Bench:
-    """Where the scenarios are read and the report and its figures are written."""
+    """Where the scenarios are read and the report and its figures are written; whether the
+    formation scenarios run in the sim (`formations`) or are read from earlier runs (`reuse`)."""
 
     scenarios: Path
     out: Path
     repeats: int = REPEATS
+    formations: bool = True
+    reuse: bool = False
 
     @property
     def figures(self) -> Path:
@@ -134,11 +157,11 @@ def drive(
     }, xy
 
 
-def load(path: Path) -> NavScenario:
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"{path.name}: {exc}") from None
+def load(path: Path) -> NavScenario | FormationRun:
+    """A planner scenario, or (with a `formation` key) a formation run in the sim."""
+    data = read_toml(path)
+    if is_formation_run(data):
+        return parse_formation_run(data, path.name)
     return parse_scenario(data, path.name)
 
 
@@ -441,7 +464,11 @@ COLUMNS = (
 )
 
 
-def report(outcomes: Sequence[Outcome], load_avg: tuple[float, float, float]) -> str:
+def report(
+    outcomes: Sequence[Outcome],
+    load_avg: tuple[float, float, float],
+    formations: Sequence[FormationOutcome] = (),
+) -> str:
     lines = [
         "# Navigation among obstacles",
         "",
@@ -483,6 +510,16 @@ def report(outcomes: Sequence[Outcome], load_avg: tuple[float, float, float]) ->
         "within 2 cm of the goal with no contact): " + ("all met." if not failed else "not met:"),
         *(f"- {line}" for line in failed),
     ]
+    if formations:
+        failed = formation_verdicts(list(formations))
+        lines += [
+            "",
+            *formation_table(list(formations)),
+            "Acceptance (issue 13; no collision with a robot or a wall, the error at full size "
+            f"<= {MAX_FULL_SIZE_ERROR_M} m, the formation shrunk in the passage): "
+            + ("all met." if not failed else "not met:"),
+            *(f"- {line}" for line in failed),
+        ]
     lines += ["", "## Scenarios", ""]
     for o in outcomes:
         lines += [
@@ -512,14 +549,16 @@ def scenario_paths(folder: Path, only: Sequence[str] | None = None) -> list[Path
     return [found[n] for n in only]
 
 
-def run_bench(bench: Bench, only: Sequence[str] | None = None) -> tuple[Path, list[Outcome]]:
-    """Run the scenarios and write the report; returns its path and the outcomes.
+def run_bench(bench: Bench, only: Sequence[str] | None = None) -> tuple[Path, Results]:
+    """Run the scenarios and write the report; returns its path and the results.
 
     A scenario that names another in `compare` is run after it (its figure shows the other
     one's path), so a potential field's two cases read as one experiment.
     """
     load_avg = os.getloadavg()
-    scenarios = [load(p) for p in scenario_paths(bench.scenarios, only)]
+    loaded = [load(p) for p in scenario_paths(bench.scenarios, only)]
+    scenarios = [sc for sc in loaded if isinstance(sc, NavScenario)]
+    runs = [sc for sc in loaded if isinstance(sc, FormationRun)]
     order = sorted(scenarios, key=lambda sc: (sc.compare != "", sc.name))
     by_name = {sc.name: sc for sc in scenarios}
     for sc in scenarios:
@@ -539,10 +578,17 @@ def run_bench(bench: Bench, only: Sequence[str] | None = None) -> tuple[Path, li
             outcomes[sc.name], paths[sc.name] = run_potential(sc, bench, paths.get(sc.compare))
     rank = {"quintic": 0, "astar": 1, "potential": 2}
     ordered = [outcomes[sc.name] for sc in sorted(scenarios, key=lambda sc: rank[sc.planner])]
+    formations: list[FormationOutcome] = []
+    if bench.formations or only is not None:
+        for run in runs:
+            if bench.reuse:
+                formations.append(load_run_folder(run, bench.out, bench.figures))
+            else:
+                formations.append(run_formation(run, bench.scenarios, bench.out, bench.figures))
     bench.out.mkdir(parents=True, exist_ok=True)
     result = bench.out / RESULT_NAME
-    result.write_text(report(ordered, load_avg))
-    return result, ordered
+    result.write_text(report(ordered, load_avg, formations))
+    return result, Results(ordered, formations)
 
 
 def verdicts(outcomes: Sequence[Outcome]) -> list[str]:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
+import pytest
 import typer
 from typer.testing import CliRunner
 
@@ -108,3 +110,49 @@ def test_a_missed_expectation_fails_the_command(tmp_path: Path) -> None:
     )
     assert result.exit_code == 1
     assert "nav-trap: the potential field stuck, expected arrived" in result.output
+
+
+def fake_run(folder: Path, full_error: float, collisions: int = 0) -> None:
+    """A run folder as `swarm sim` leaves it: two robots whose targets close in from t 4 s
+    to 6 s (scale 0.6) and open out again, with `full_error` at full size, 5 cm shrunk."""
+    folder.mkdir(parents=True)
+    summary = {
+        "collisions": collisions,
+        "obstacle_collisions": 0,
+        "min_obstacle_clearance_m": 0.05,
+        "min_separation_m": 0.6,
+    }
+    (folder / "metrics.json").write_text(json.dumps({"steady_after_s": 1.0, "summary": summary}))
+    lines = ["t,a_target_x,a_target_y,a_error,b_target_x,b_target_y,b_error"]
+    for k in range(101):
+        t = k * 0.1
+        half = 0.3 if 4.0 <= t <= 6.0 else 0.5
+        e = 0.05 if 4.0 <= t <= 6.0 else full_error
+        lines.append(f"{t:.1f},{t * 0.1:.3f},{half},{e},{t * 0.1:.3f},{-half},{e / 2}")
+    (folder / "trace.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_formation_runs_are_read_back_into_their_table(tmp_path: Path) -> None:
+    scenarios = tmp_path / "scenarios"
+    scenarios.mkdir()
+    for name in ("nav-door-a", "nav-door-b"):
+        (scenarios / f"{name}.toml").write_text(
+            f'name = "{name}"\ndescription = "A door."\n'
+            'formation = "f.toml"\nconfig = "swarm.toml"\n'
+        )
+    out = tmp_path / "results"
+    fake_run(out / "navigation-runs" / "nav-door-a", full_error=0.004)
+    fake_run(out / "navigation-runs" / "nav-door-b", full_error=0.04, collisions=2)
+    argv = ["bench", "navigation", "--scenarios", str(scenarios), "--out", str(out), "--reuse"]
+    result = CliRunner().invoke(app(), argv)
+    assert result.exit_code == 1, result.output  # nav-door-b misses the acceptance
+    text = (out / "navigation.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| nav-door-a |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "2"  # robots
+    assert float(cells[2]) == pytest.approx(0.6)  # the smallest scale, from the targets
+    assert float(cells[7]) == pytest.approx(0.004)  # error at full size
+    assert float(cells[8]) == pytest.approx(0.05)  # error while shrunk
+    assert "nav-door-b: 2 robot and 0 obstacle collisions" in text
+    assert "nav-door-b: error at full size 0.040 m" in text
+    assert "nav-door-a:" not in text.split("Acceptance (issue 13; no collision")[1]
