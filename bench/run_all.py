@@ -56,7 +56,7 @@ BENCHES = (
     Bench(
         "navigation",
         (sys.executable, "-m", "swarm", "bench", "navigation"),
-        ("--repeats", "3"),
+        ("--repeats", "3", "--no-formations"),
         "navigation.md, navigation/",
     ),
     Bench("recording", _script("recording"), ("--duration", "20"), "recording.md"),

@@ -18,7 +18,7 @@ from leader.gather import GatherRule
 from leader.motions import Orbit, Segment, StepClock
 from leader.motions import Sequence as MotionSequence
 from leader.reference import Plan, Rotation, StaticPose
-from swarm.config import ArenaSection
+from swarm.config import ArenaSection, SafetySection
 
 __all__ = ["FormationError", "builtin_names", "resolve", "shipped_files", "shipped_names"]
 
@@ -115,9 +115,11 @@ def resolve(
     robots: Sequence[str],
     mode: str | None = None,
     arena: ArenaSection | None = None,
+    safety: SafetySection | None = None,
 ) -> Plan:
     """The plan for `spec`; `mode` ("continuous" or "step") overrides the file's own, and a
-    path segment planned to a goal goes through `arena` (the swarm file's map)."""
+    path segment planned to a goal goes through `arena` (the swarm file's map) with the
+    robots' `safety` filter in mind (both from the swarm file)."""
     if mode is not None and mode not in MODES:
         raise FormationError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
     if not robots:
@@ -130,4 +132,4 @@ def resolve(
         raise FormationError(
             f"unknown formation {spec!r}: not a built-in ({known}) nor a formation file"
         )
-    return build_plan(load_formation_file(path), robots, mode, arena)
+    return build_plan(load_formation_file(path), robots, mode, arena, safety)

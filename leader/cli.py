@@ -56,7 +56,9 @@ def describe(plan: Plan) -> dict[str, object]:
 def _load(config: Path, formation: str, mode: ModeChoice | None = None) -> tuple[SwarmConfig, Plan]:
     try:
         cfg = load_config(config)
-        plan = resolve(formation, cfg.robot_names, mode.value if mode else None, cfg.arena)
+        plan = resolve(
+            formation, cfg.robot_names, mode.value if mode else None, cfg.arena, cfg.safety
+        )
     except (ConfigError, FormationError) as exc:
         typer.echo(str(exc), err=True)
         raise typer.Exit(2) from None
@@ -164,7 +166,13 @@ def formations(
     failed = False
     for spec, origin in entries:
         try:
-            plan = resolve(spec, names, mode.value if mode else None, cfg.arena if cfg else None)
+            plan = resolve(
+                spec,
+                names,
+                mode.value if mode else None,
+                cfg.arena if cfg else None,
+                cfg.safety if cfg else None,
+            )
         except FormationError as exc:
             failed = True
             rows.append({"name": spec, "origin": origin, "error": str(exc)})

@@ -5,10 +5,11 @@ A formation file's `path` segment may give a goal instead of points (`planner = 
 s * rho + the robot's radius + a margin, rho the template's radius (its farthest offset).
 
 1. The largest footprint that has a way through is found by bisection between the footprint
-   at the smallest scale allowed (`min_scale`, raised if two robots would stand closer than
-   `leader.shapes.SAFE_SPACING_M`) and the one at the current scale: A* (`nav.astar`, exact
+   at the smallest scale allowed and the one at the current scale: A* (`nav.astar`, exact
    clearance, shortened and filleted) inflated by that footprint. None at the smallest scale:
-   the segment is refused with A*'s reason.
+   the segment is refused with A*'s reason. The smallest scale is `min_scale`, raised where
+   two robots would come closer than the spacing they can hold while driving
+   (`moving_spacing`, below) or than `leader.shapes.SAFE_SPACING_M`.
 2. Along the planned path the allowed scale is (clearance - robot radius - margin) / rho,
    capped at the current scale. Each stretch where it dips below the current scale is a
    passage; the scale is held at the stretch's smallest allowed value through it and blended
@@ -20,8 +21,18 @@ s * rho + the robot's radius + a margin, rho the template's radius (its farthest
    checked against the map: every robot's disc keeps at least half the margin, or the segment
    is refused with where it comes closest.
 
+The spacing robots can hold while driving. Each agent's safety filter (agent/safety.py, a
+control barrier function h = |q_i - q_j|^2 - D^2 on points ahead of the axles) takes its
+share of every pair's condition without the other robot's velocity: 2 d . u_i >= -gamma h /
+2, d = q_i - q_j. A robot driving at v behind a neighbour c away (d against its motion) is
+held back unless 2 c v <= gamma (c^2 - D^2) / 2, i.e. c >= 2 v / gamma + sqrt((2 v /
+gamma)^2 + D^2): 0.42 m at 0.12 m/s with the shipped gamma 2 and D 0.28 m. A formation
+shrunk below that spacing lags behind its targets, and a converging ring of 8 turns into the
+filter's roundabout (its deadlock escape) in the door; so the plan keeps that spacing, plus
+`SPACING_SLACK_M` for the tracking error, at the segment's speed.
+
 The caller retimes the result against the robots' limits like every other segment. Pure: no
-I/O. Imports `nav` (maps, A*) and swarm's geometry.
+I/O. Imports `nav` (maps, A*) and swarm's geometry and configuration model.
 """
 
 from __future__ import annotations
@@ -37,7 +48,7 @@ from leader.motions import SCALE, Jet, Waypoints, _quintic
 from leader.reference import Vec4
 from nav import astar
 from nav.map import ObstacleMap
-from swarm.config import ArenaSection
+from swarm.config import ArenaSection, SafetySection
 from swarm.geometry import BURGER, FloatArray
 
 # Waypoints for the spline: the planned path sampled this often (m).
@@ -49,6 +60,18 @@ MIN_BLEND_M = 0.3
 RADIAL_TO_FORWARD = 0.5
 # Bisection on the footprint stops when the bracket is this narrow (m).
 FOOTPRINT_TOLERANCE_M = 0.005
+# Room for the tracking error on top of the spacing the safety filter lets robots hold.
+SPACING_SLACK_M = 0.02
+
+
+def moving_spacing(speed_mps: float, safety: SafetySection) -> float:
+    """The least centre distance two robots of a formation driving at `speed_mps` can
+    hold without the safety filter holding the trailing one back (module docstring)."""
+    if not safety.enabled:
+        return 0.0
+    d = safety.min_distance_m + 2 * safety.look_ahead_m
+    a = 2 * speed_mps / safety.gamma
+    return a + math.sqrt(a * a + d * d)
 
 
 class NavigationError(ValueError):
@@ -137,6 +160,7 @@ def plan_frame_path(
     margin_m: float,
     resolution_m: float,
     safe_spacing_m: float,
+    safety: SafetySection,
 ) -> FramePlan:
     """The frame's path from `start` to `goal` through `arena`, shrinking where it must."""
     obstacles = ObstacleMap.from_arena(arena)
@@ -149,9 +173,17 @@ def plan_frame_path(
     floor = min_scale
     why = ""
     pair = closest_pair(offsets)
-    if math.isfinite(pair) and floor * pair < safe_spacing_m:
-        floor = min(scale0, safe_spacing_m / pair)
-        why = f" (not min_scale {min_scale:g}: two robots need {safe_spacing_m} m)"
+    driving = moving_spacing(speed_mps, safety)
+    spacing = max(safe_spacing_m, driving + SPACING_SLACK_M if driving > 0 else 0.0)
+    if math.isfinite(pair) and floor * pair < spacing:
+        floor = min(scale0, spacing / pair)
+        reason = (
+            f"two robots need {safe_spacing_m} m"
+            if spacing == safe_spacing_m
+            else f"two robots driving at {speed_mps:g} m/s need {spacing:.3f} m, or the "
+            "safety filter holds them back"
+        )
+        why = f" (not min_scale {min_scale:g}: {reason})"
         notes.append(f"the scale shrinks to {floor:.3f} at most{why}")
 
     def footprint(scale: float) -> float:

@@ -147,13 +147,18 @@ def outcome_of(
         split["smallest_scale"],
         int(summary.get("collisions", 0)),
         int(summary.get("obstacle_collisions", 0)),
-        float(summary.get("min_obstacle_clearance_m") or math.nan),
-        float(summary.get("min_separation_m") or math.nan),
+        _number(summary.get("min_obstacle_clearance_m")),
+        _number(summary.get("min_separation_m")),
         split["full_size_error_m"],
         split["shrunk_error_m"],
         split["largest_gap_s"],
         figure,
     )
+
+
+def _number(value: object) -> float:
+    """A metrics.json number (null when there was nothing to measure) as a float."""
+    return float(value) if isinstance(value, int | float) else math.nan
 
 
 def load_run_folder(run: FormationRun, out: Path, figures: Path) -> FormationOutcome:

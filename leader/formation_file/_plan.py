@@ -49,7 +49,7 @@ from leader.motions import (
 from leader.motions import Sequence as MotionSequence
 from leader.reference import Plan, SegmentSpan, Vec4
 from swarm import graph as graphs
-from swarm.config import ArenaSection
+from swarm.config import ArenaSection, SafetySection
 
 if TYPE_CHECKING:
     from leader.navigate import FramePlan
@@ -86,6 +86,7 @@ class _Map:
     continuous and the step sequences plan the same segment from the same pose)."""
 
     arena: ArenaSection | None
+    safety: SafetySection
     offsets: shapes.Offsets
     planned: dict[tuple[int, Vec4], FramePlan]
 
@@ -113,6 +114,7 @@ class _Map:
                 seg.margin_m,
                 seg.resolution_m,
                 MIN_SAFE_SEPARATION_M,
+                self.safety,
             )
         except ValueError as exc:
             raise FormationError(f"{where}: {exc}") from None
@@ -341,9 +343,11 @@ def build_plan(
     robots: Sequence[str],
     mode: str | None = None,
     arena: ArenaSection | None = None,
+    safety: SafetySection | None = None,
 ) -> Plan:
     """The plan of `spec` for these robots, in `mode` (default: the file's own); a planned
-    path segment goes through `arena` (the swarm file's map)."""
+    path segment goes through `arena` (the swarm file's map), keeping the robots as far
+    apart as the agents' `safety` filter (the swarm file's) needs while they drive."""
     name = spec.name or "formation"
     mode = mode or spec.mode
     if mode not in MODES:
@@ -354,7 +358,7 @@ def build_plan(
     offsets = _template(spec, robots)
     limits = spec.limits.limits()
     notes: list[str] = []
-    world = _Map(arena, offsets, {})
+    world = _Map(arena, safety or SafetySection(), offsets, {})
 
     try:
         cont_segs, seg_notes = _segments(spec, len(robots), "continuous", spec.step.period_s, world)

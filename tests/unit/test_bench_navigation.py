@@ -119,7 +119,7 @@ def fake_run(folder: Path, full_error: float, collisions: int = 0) -> None:
     summary = {
         "collisions": collisions,
         "obstacle_collisions": 0,
-        "min_obstacle_clearance_m": 0.05,
+        "min_obstacle_clearance_m": 0.0 if collisions else 0.05,
         "min_separation_m": 0.6,
     }
     (folder / "metrics.json").write_text(json.dumps({"steady_after_s": 1.0, "summary": summary}))
@@ -153,6 +153,8 @@ def test_formation_runs_are_read_back_into_their_table(tmp_path: Path) -> None:
     assert float(cells[2]) == pytest.approx(0.6)  # the smallest scale, from the targets
     assert float(cells[7]) == pytest.approx(0.004)  # error at full size
     assert float(cells[8]) == pytest.approx(0.05)  # error while shrunk
+    row_b = next(line for line in text.splitlines() if line.startswith("| nav-door-b |"))
+    assert [c.strip() for c in row_b.strip("|").split("|")][5] == "0.000"  # touching, not n/a
     assert "nav-door-b: 2 robot and 0 obstacle collisions" in text
     assert "nav-door-b: error at full size 0.040 m" in text
     assert "nav-door-a:" not in text.split("Acceptance (issue 13; no collision")[1]

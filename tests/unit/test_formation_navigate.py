@@ -13,8 +13,9 @@ import pytest
 
 from leader.feasibility import Limits, kinematics, peaks
 from leader.formation_file import FormationError, build_plan, parse_formation
+from leader.navigate import moving_spacing
 from nav.map import ObstacleMap
-from swarm.config import ArenaSection, load_config
+from swarm.config import ArenaSection, SafetySection, load_config
 from swarm.geometry import BURGER
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "bench" / "scenarios"
@@ -101,18 +102,39 @@ def test_without_min_scale_the_formation_keeps_its_size_or_refuses() -> None:
         build_plan(parse_formation(formation()), ROBOTS, arena=doorway(1.0))
 
 
-def test_two_robots_never_shrink_closer_than_they_may_stand() -> None:
-    # Two robots 0.5 m apart may come no closer than 0.25 m: the scale stops at 0.5, which a
-    # door 0.5 m wide does not let through (0.125 + 0.105 + 0.05 > 0.25).
-    spec = formation(min_scale=0.1)
-    spec["template"] = {"shape": "line", "spacing": 0.5, "angle_deg": 90.0}
+def test_the_driving_spacing_is_where_the_safety_filter_lets_a_robot_follow() -> None:
+    """At moving_spacing(v) the barrier share of a robot driving at v straight at its
+    neighbour is exactly met: 2 c v = gamma (c^2 - D^2) / 2."""
+    safety = SafetySection()
+    d = safety.min_distance_m + 2 * safety.look_ahead_m
+    for v in (0.05, 0.12, 0.2):
+        c = moving_spacing(v, safety)
+        assert 2 * c * v == pytest.approx(safety.gamma * (c * c - d * d) / 2)
+    assert moving_spacing(0.0, safety) == pytest.approx(d)
+    assert moving_spacing(0.12, SafetySection(enabled=False)) == 0.0
+
+
+def test_two_robots_never_shrink_closer_than_they_can_drive() -> None:
+    # Two robots 0.5 m apart driving at 0.12 m/s need 0.4246 + 0.02 m: scale >= 0.889, which
+    # a door 0.6 m wide (scale 0.58 at most) does not let through.
+    spec = parse_formation(
+        {
+            **formation(min_scale=0.1),
+            "template": {"shape": "line", "spacing": 0.5, "angle_deg": 90.0},
+        }
+    )
     with pytest.raises(FormationError) as err:
-        build_plan(parse_formation(spec), ROBOTS[:2], arena=doorway(0.5))
-    assert "even at scale 0.500 (not min_scale 0.1: two robots need 0.25 m)" in str(err.value)
-    # A door 0.6 m wide does: the scale goes down to (0.3 - 0.155) / 0.25 = 0.58.
-    plan = build_plan(parse_formation(spec), ROBOTS[:2], arena=doorway(0.6))
+        build_plan(spec, ROBOTS[:2], arena=doorway(0.6))
+    assert "even at scale 0.889 (not min_scale 0.1: two robots driving at 0.12 m/s need " in str(
+        err.value
+    )
+    # Without the safety filter only the standing spacing (0.25 m) bounds it: scale 0.58.
+    off = SafetySection(enabled=False)
+    plan = build_plan(spec, ROBOTS[:2], arena=doorway(0.6), safety=off)
     _, xi, _ = sampled(plan)
     assert xi[:, 3].min() == pytest.approx(0.58, abs=0.01)
+    with pytest.raises(FormationError, match=r"scale 0\.500 \(not min_scale 0\.1: two robots need"):
+        build_plan(spec, ROBOTS[:2], arena=doorway(0.5), safety=off)
 
 
 def test_a_planned_path_needs_a_map() -> None:
@@ -144,7 +166,7 @@ def test_a_bad_planned_segment_names_the_field(change: dict[str, Any], message: 
     ("formation_file", "swarm_file", "least"),
     [
         ("formation-doorway-4.toml", "doorway-swarm.toml", 0.690),
-        ("formation-doorway-8.toml", "doorway-swarm-8.toml", 0.636),
+        ("formation-doorway-8.toml", "doorway-swarm-8.toml", 0.751),
     ],
 )
 def test_the_doorway_examples_plan_through_their_swarm_files(
