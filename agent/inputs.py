@@ -12,7 +12,6 @@ declared below.
 from __future__ import annotations
 
 import asyncio
-import time
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -35,6 +34,7 @@ from swarm.protocol import (
     ProtocolError,
     decode,
 )
+from swarm.ticker import wall_time, wall_time_ns
 
 FRAMES_SEEN_MAX = 256
 # A configured robot never seen alive this long after start counts as gone (for failover).
@@ -173,7 +173,7 @@ class AgentInputs:
         self.pose = Received(msg, now)
         self.refusals.accept("pose")
         # The pose was taken `latency` ago (source stamp, bounded: clocks may differ).
-        latency = min(max(time.time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
+        latency = min(max(wall_time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
         self.pose_filter.update(msg.x, msg.y, msg.yaw, now - latency)
 
     def on_state(self, key: str, payload: bytes) -> None:
@@ -184,7 +184,7 @@ class AgentInputs:
         if msg.robot != who or who not in self.neighbours:
             self.counters.spoofed += 1
             return
-        if self.freshness.check(who, msg.epoch, msg.seq, self._now(), time.time_ns()):
+        if self.freshness.check(who, msg.epoch, msg.seq, self._now(), wall_time_ns()):
             self.counters.stale += 1
             return
         absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel, neighbour=True)
@@ -198,7 +198,7 @@ class AgentInputs:
         msg = self._decode(key, payload, LeaderState)
         if msg is None:
             return
-        if self.freshness.check("leader", msg.epoch, msg.seq, self._now(), time.time_ns()):
+        if self.freshness.check("leader", msg.epoch, msg.seq, self._now(), wall_time_ns()):
             self.counters.stale += 1
             return
         absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel)
@@ -216,7 +216,7 @@ class AgentInputs:
             return  # the periodic republication of the template we hold
         # A template never goes back: an older version, or one of an older leader session.
         if self.freshness.check(
-            "leader formation", msg.epoch, msg.version, self._now(), time.time_ns()
+            "leader formation", msg.epoch, msg.version, self._now(), wall_time_ns()
         ):
             self.counters.stale += 1
             return

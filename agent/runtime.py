@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 
 import numpy as np
 
@@ -37,7 +36,7 @@ from swarm.protocol import (
     Status,
     encode,
 )
-from swarm.ticker import Ticker, wall_clock_at
+from swarm.ticker import Ticker, wall_clock_at, wall_time, wall_time_ns
 from tb3_driver.base import Driver
 
 STATUS_PERIOD_S = 0.5
@@ -102,7 +101,7 @@ class AgentRuntime(AgentInputs):
         self.mode = "starting"
         self.target = np.zeros(2)
         self.seq = 0
-        self.epoch = new_epoch()
+        self.epoch = new_epoch(wall_time_ns())
         env = config.envelope
         self.freshness = Freshness(
             FreshnessRules(
@@ -429,7 +428,7 @@ class AgentRuntime(AgentInputs):
 
     def publish_status(self, now: float) -> None:
         status = Status(
-            source=self.robot, role="agent", stamp=time.time(), fields=self.status_fields(now)
+            source=self.robot, role="agent", stamp=wall_time(), fields=self.status_fields(now)
         )
         self.bus.put(self.keys.status(self.robot), encode(status))
 
@@ -454,7 +453,7 @@ class AgentRuntime(AgentInputs):
         subs.append(
             self.bus.subscribe(
                 k.goal(self.robot),
-                lambda key, p: self.goal.offer(k.last_chunk(key), p, self._now(), time.time_ns()),
+                lambda key, p: self.goal.offer(k.last_chunk(key), p, self._now(), wall_time_ns()),
             )
         )
         await self.driver.start()

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 
 from leader.avoid import Avoider, AvoidRule, scaled
 from leader.gather import GatherGate, assign_slots, slot_errors
@@ -32,7 +31,7 @@ from swarm.protocol import (
     decode,
     encode,
 )
-from swarm.ticker import Ticker, wall_clock_at
+from swarm.ticker import Ticker, wall_clock_at, wall_time, wall_time_ns
 
 FORMATION_PERIOD_S = 0.5
 STATUS_PERIOD_S = 1.0
@@ -64,7 +63,7 @@ class LeaderRuntime:
         self.wait_for_robots = wait_for_robots
         self.t0: float | None = None
         self.seq = 0
-        self.epoch = new_epoch()
+        self.epoch = new_epoch(wall_time_ns())
         self._next_formation = 0.0
         self._next_status = 0.0
         self.gate = GatherGate(plan.gather) if plan.gather is not None else None
@@ -198,7 +197,7 @@ class LeaderRuntime:
                 **self._start_fields(now),
                 **self.ticker.stats.as_fields(),
             }
-            status = Status(source=self.name, role="leader", stamp=time.time(), fields=fields)
+            status = Status(source=self.name, role="leader", stamp=wall_time(), fields=fields)
             self.bus.put(self.keys.status(self.name), encode(status))
 
     def _replan(self, now: float, tau: float) -> None:

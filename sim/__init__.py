@@ -8,10 +8,13 @@ Modules, pure first: `plant`, `faults`, `metrics`, `report` (fault figures, summ
 `options` (what a run is asked to do); `world` (the world process), `natnet_mocap`;
 `rundir` (writes the run folder, `write_figures` included); `recorder` (what is collected
 from the bus), `processes` (children), `waiting`, `errors`; `orchestrator` (`run_sim`, the
-steps of `swarm sim`), `record` (`swarm record`), `bench`, `cli`.
+steps of `swarm sim`), `inproc` (its in-process engine), `record` (`swarm record`),
+`bench`, `cli`.
 
 May import: `swarm`, `nav` (the arena's obstacles: contacts and clearance), and
 `mocap_bridge` for its NatNet encoder. Never the agent or the leader:
 the world talks to them over the bus, as real robots would, and `swarm sim` runs them as
-processes.
+processes. The exception is `inproc` (`swarm sim --engine inproc`), which runs the same
+agent, leader and world in one process on a simulated clock; it is imported only when that
+engine is chosen.
 """

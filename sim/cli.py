@@ -139,12 +139,24 @@ def sim(
             "after that agent started (its driver threads keep running)."
         ),
     ] = None,
+    engine: Annotated[
+        str,
+        typer.Option(
+            help="process: every component its own process, over Zenoh, in real time; "
+            "inproc: all in this process on the in-memory bus and a simulated clock, as fast "
+            "as the CPU allows (same seed, same metrics)."
+        ),
+    ] = "process",
 ) -> None:
     """Run a simulated swarm over Zenoh on 127.0.0.1 and write the run folder."""
     from sim.faults import Freeze, PoseFaultSpec
     from sim.options import SimOptions, parse_kill, parse_partition
     from sim.orchestrator import SimError, run_sim
-    from sim.report import format_summary
+    from sim.report import coverage_problem, format_summary
+
+    if engine not in ("process", "inproc"):
+        typer.echo(f"sim: --engine must be process or inproc, not {engine!r}", err=True)
+        raise typer.Exit(2)
 
     try:
         period, length = PoseFaultSpec.parse_blackout(blackout) if blackout else (0.0, 0.0)
@@ -173,7 +185,26 @@ def sim(
         partitions=partitions,
         freezes=freezes,
         allow_close_targets=allow_close_targets,
+        engine=engine,
     )
+
+    def report(metrics: dict[str, object]) -> None:
+        problem = coverage_problem(metrics)
+        if problem is not None:
+            # The metrics would describe a run the trace did not see.
+            typer.echo(f"sim: {problem} (run folder {out})", err=True)
+            raise typer.Exit(1)
+        typer.echo(format_summary(metrics, out))
+
+    if engine == "inproc":
+        from sim.inproc import run_inproc
+
+        try:
+            report(run_inproc(opts))
+        except SimError as exc:
+            typer.echo(f"sim: {exc}", err=True)
+            raise typer.Exit(1) from None
+        return
 
     async def main(stop: asyncio.Event) -> None:
         try:
@@ -181,7 +212,7 @@ def sim(
         except SimError as exc:
             typer.echo(f"sim: {exc}", err=True)
             raise typer.Exit(1) from None
-        typer.echo(format_summary(metrics, out))
+        report(metrics)
 
     run_until_signal(main)
 

@@ -24,6 +24,9 @@ from swarm.geometry import BURGER, FloatArray, formation_points
 
 SETTLE_TOLERANCE_M = 0.05
 COLLISION_DISTANCE_M = 0.2
+# metrics.json fields measured on the machine's clock, not the run's: they differ between
+# two runs of one seed even in the in-process engine, whose other fields do not.
+WALL_CLOCK_FIELDS = ("wall_s", "processes")
 
 
 @dataclass(frozen=True)
@@ -146,6 +149,34 @@ def world_max_gap(t: FloatArray) -> float | None:
     a reader tell such a run from a controller that tracks badly.
     """
     return float(np.diff(t).max()) if len(t) > 1 else None
+
+
+def trace_coverage(t: FloatArray, run_s: float, period_s: float, slack: float = 5.0) -> float:
+    """The fraction of the run [0, run_s] that the trace's samples at times `t` cover.
+
+    A sample covers the time up to the next one, but at most `slack` periods: a gap longer
+    than that (a stalled world, a recorder that fell behind, a trace that stops early)
+    counts as missing beyond it. The run's start and end count as samples, so a trace that
+    begins late or ends early loses that time too. 1.0 for a run sampled throughout.
+
+    Five periods of the world's 100 Hz truth are 50 ms, in which a Burger at full speed
+    moves 1.1 cm: shorter gaps (a world tick that came late on a loaded machine) are within
+    what the metrics resolve anyway, and count as covered.
+    """
+    if not run_s > 0:
+        return 1.0 if len(t) else 0.0
+    inside = np.clip(np.asarray(t, dtype=np.float64), 0.0, run_s)
+    points = np.concatenate([[0.0], np.sort(inside), [run_s]])
+    covered = float(np.minimum(np.diff(points), slack * period_s).sum())
+    if len(t) == 0:
+        covered = 0.0
+    return min(1.0, covered / run_s)
+
+
+def deterministic_part(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """metrics.json without the fields that are wall-clock by nature (`WALL_CLOCK_FIELDS`):
+    what two in-process runs of one seed give bit for bit."""
+    return {k: v for k, v in metrics.items() if k not in WALL_CLOCK_FIELDS}
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ class SimOptions:
     kills: list[tuple[str, float]] = field(default_factory=list)
     partitions: list[tuple[str, float, float]] = field(default_factory=list)
     freezes: list[Freeze] = field(default_factory=list)
+    engine: str = "process"  # or "inproc": one process on a simulated clock (sim.inproc)
 
 
 def parse_kill(spec: str) -> tuple[str, float]:

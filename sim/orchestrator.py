@@ -34,10 +34,18 @@ import tomli_w
 
 from sim.errors import SimError
 from sim.faults import freeze_args
-from sim.metrics import aggregate_loops, build_trace, summarize
+from sim.metrics import aggregate_loops, build_trace, summarize, trace_coverage
 from sim.options import SERIAL_EMULATED, SimOptions, fault_schedule, pose_fault_args
 from sim.plant import random_starts
-from sim.processes import CONTROL_NICE, Child, free_port, free_udp_port, port_open, swarm_cmd
+from sim.processes import (
+    CONTROL_NICE,
+    Child,
+    free_port,
+    free_udp_port,
+    port_open,
+    process_usage,
+    swarm_cmd,
+)
 from sim.recorder import Recorder
 from sim.report import fault_report, gather_report, live_line
 from sim.rundir import write_run_folder
@@ -45,6 +53,7 @@ from sim.waiting import wait_for
 from swarm.bus import Bus, BusProfile, open_bus
 from swarm.config import ConfigError, default_config, parse_config
 from swarm.protocol import Fault, Keys, encode
+from swarm.ticker import wall_time
 
 __all__ = ["SimError", "SimOptions", "describe_formation", "run_sim"]
 
@@ -53,11 +62,25 @@ STOP_TIMEOUT_S = 8.0
 ROUTER_TIMEOUT_S = 20.0
 FINAL_STATUS_TIMEOUT_S = 2.0
 DEFAULT_DURATION_S = 40.0
+TRUTH_PERIOD_S = 0.01  # the world's ground truth, 100 Hz (sim.world.TRUTH_RATE_HZ)
+USAGE_PERIOD_S = 1.0  # how often the children's CPU and memory are read
 
 
 async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[str, Any]:
-    """Run the swarm of `opts` until its duration is over or `stop` is set; its metrics."""
-    run = _Run(opts, stop or asyncio.Event())
+    """Run the swarm of `opts` until its duration is over or `stop` is set; its metrics.
+
+    With `opts.engine == "inproc"` this must run on `sim.inproc.SimulatedClockLoop`
+    (`sim.inproc.run_inproc` sets it up): the agents and the leader are imported only then.
+    """
+    run: _Run
+    if opts.engine == "inproc":
+        from sim.inproc import InprocRun
+
+        run = InprocRun(opts, stop or asyncio.Event())
+    elif opts.engine == "process":
+        run = _Run(opts, stop or asyncio.Event())
+    else:
+        raise SimError(f"--engine must be process or inproc, not {opts.engine!r}")
     try:
         await run.start()
         await run.record()
@@ -84,7 +107,10 @@ def describe_formation(config_path: Path, formation: str, leader_args: list[str]
 class _Run:
     """One run's state, from the prepared run folder to the metrics."""
 
+    engine = "process"
+
     def __init__(self, opts: SimOptions, stop: asyncio.Event) -> None:
+        self.wall_start = time.perf_counter()
         self.opts = opts
         self.stop_event = stop
         self.out = opts.out
@@ -95,7 +121,7 @@ class _Run:
         self.data = _effective_config(opts)
         self.cfg_path = self.out / "swarm.toml"
         _write_config(self.cfg_path, self.data)
-        self.plan = describe_formation(self.cfg_path, opts.formation, opts.leader_args)
+        self.plan = self._describe()
         _refuse_close_targets(self.plan, opts.allow_close_targets)
         if self.plan.get("graph"):
             self.data["graph"] = self.plan["graph"]
@@ -133,6 +159,11 @@ class _Run:
         self.leader_start: float | None = None  # run time at which the leader's clock started
         self.interrupted = False
         self.events: list[dict[str, Any]] = []
+        self.usage: dict[str, dict[str, float]] = {}  # name -> {cpu_s, rss_mb}, last read
+
+    def _describe(self) -> dict[str, Any]:
+        """The formation's plan, from the leader (a process: the sim never imports it)."""
+        return describe_formation(self.cfg_path, self.opts.formation, self.opts.leader_args)
 
     # --- 2. start
 
@@ -272,38 +303,56 @@ class _Run:
         assert self.bus is not None
         opts, recorder = self.opts, self.recorder
         recorder.recording = True
-        self.t0 = t0 = time.time()
+        self.t0 = t0 = wall_time()
         self.t_end = t0 + self.duration
         # A gathering leader starts its clock late: the run then lasts the plan from there.
         plan_timed = opts.duration_s is None and self.plan.get("duration_s") is not None
         next_line = 0.0
         schedule = fault_schedule(opts)
-        by_name = {c.name: c for c in self.children}
         killed: set[str] = set()
-        while time.time() < self.t_end and not self.stop_event.is_set():
+        next_usage = 0.0
+        while wall_time() < self.t_end and not self.stop_event.is_set():
             await asyncio.sleep(0.02)
-            t = time.time() - t0
+            t = wall_time() - t0
             while schedule and schedule[0][0] <= t:
                 _, kind, target, on = schedule.pop(0)
                 self.events.append({"t": round(t, 3), "kind": kind, "target": target, "on": on})
                 if kind == "kill":
-                    by_name[target].proc.kill()
+                    self._kill(target)
                     killed.add(target)
                 else:
-                    fault = Fault(target=target, partitioned=on, stamp=time.time())
+                    fault = Fault(target=target, partitioned=on, stamp=wall_time())
                     self.bus.put(self.keys.fault(target), encode(fault))
             started = self._leaders_start()
             if plan_timed and started is not None:
                 self._run_the_plan_to_its_end(started)
-            dead = [c for c in self._all_children() if not c.alive() and c.name not in killed]
-            if dead:
-                raise SimError(f"{dead[0].name} died during the run:\n{dead[0].tail()}")
+            self._check_alive(killed)
+            if time.monotonic() >= next_usage:
+                next_usage = time.monotonic() + USAGE_PERIOD_S
+                self._read_usage()
             if opts.live and time.monotonic() >= next_line:
                 next_line = time.monotonic() + (0.5 if sys.stdout.isatty() else 5.0)
-                _print_live(live_line(recorder, time.time() - t0, self.duration))
+                _print_live(live_line(recorder, wall_time() - t0, self.duration))
         self.interrupted = self.stop_event.is_set()
-        self.t_end = min(self.t_end, time.time())
+        self.t_end = min(self.t_end, wall_time())
         recorder.recording = False
+        self._read_usage()
+
+    def _kill(self, name: str) -> None:
+        """SIGKILL: the process vanishes without sending its robot anything."""
+        {c.name: c for c in self.children}[name].proc.kill()
+
+    def _check_alive(self, killed: set[str]) -> None:
+        dead = [c for c in self._all_children() if not c.alive() and c.name not in killed]
+        if dead:
+            raise SimError(f"{dead[0].name} died during the run:\n{dead[0].tail()}")
+
+    def _read_usage(self) -> None:
+        """Each live child's CPU seconds and peak RSS (a killed one keeps its last reading)."""
+        for c in self._all_children():
+            found = process_usage(c.proc.pid) if c.alive() else None
+            if found is not None:
+                self.usage[c.name] = found
 
     def _leaders_start(self) -> float | None:
         """The wall-clock time the leader's plan started, once its status says so."""
@@ -363,6 +412,8 @@ class _Run:
             if opts.steady_after_s is None and self.leader_start is not None:
                 steady_after += self.leader_start  # the plan's times count from its start
         trace = build_trace(self.robots, self.t0, truth, rec.leader, rec.offsets, rec.commands)
+        run_s = self.t_end - self.t0
+        coverage = trace_coverage(trace.t, run_s, TRUTH_PERIOD_S)
         faults = fault_report(
             opts.pose_faults,
             rec.status.get("world", {}),
@@ -389,6 +440,13 @@ class _Run:
                 "notes": plan.get("notes", []),
                 "gather": gather,
                 "faults": faults,
+                "engine": self.engine,
+                "sim_time_s": round(run_s, 3),
+                "trace_coverage": round(coverage, 4),
+                # Wall-clock by nature (sim.metrics.WALL_CLOCK_FIELDS): last, and the only
+                # fields two in-process runs of one seed may differ in.
+                "wall_s": round(time.perf_counter() - self.wall_start, 3),
+                "processes": self.usage,
             },
         )
         write_run_folder(

@@ -127,3 +127,24 @@ def port_open(port: int) -> bool:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.settimeout(0.2)
         return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def process_usage(pid: int) -> dict[str, float] | None:
+    """A process's CPU seconds (user + system) and peak RSS (VmHWM, MiB), from /proc.
+
+    None once the process is gone (or where /proc does not exist).
+    """
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    # The command name (field 2) is in parentheses and may hold spaces: split after it.
+    fields = stat[stat.rindex(")") + 2 :].split()
+    ticks = os.sysconf("SC_CLK_TCK")
+    cpu_s = (int(fields[11]) + int(fields[12])) / ticks  # utime, stime: fields 14 and 15
+    rss_kb = 0
+    for line in status.splitlines():
+        if line.startswith("VmHWM:"):
+            rss_kb = int(line.split()[1])
+    return {"cpu_s": round(cpu_s, 2), "rss_mb": round(rss_kb / 1024.0, 1)}

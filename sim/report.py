@@ -4,6 +4,7 @@ gathering, the text summary and the live progress line. Pure: no I/O.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -91,6 +92,23 @@ def live_line(rec: Recorder, t: float, duration: float) -> str:
     rate = f"{min(rates):.1f}-{max(rates):.1f} Hz" if rates else "-"
     misses = sum(int(f.get("deadline_misses", 0)) for r in rec.robots if (f := rec.status.get(r)))
     return f"t={t:5.1f}/{duration:.0f}s  error[m] {err}  loop {rate}, {misses} deadline misses"
+
+
+MIN_TRACE_COVERAGE = 0.95
+
+
+def coverage_problem(metrics: Mapping[str, Any]) -> str | None:
+    """Why the run's figures cannot be trusted for want of samples, or None."""
+    coverage = metrics.get("trace_coverage")
+    if not isinstance(coverage, int | float) or coverage >= MIN_TRACE_COVERAGE:
+        return None
+    gap = metrics.get("summary", {}).get("world_max_gap_s")
+    return (
+        f"the trace covers {coverage:.1%} of the {metrics.get('sim_time_s')} s run (at least "
+        f"{MIN_TRACE_COVERAGE:.0%} needed; longest gap between ground-truth samples {gap} s): "
+        "the world or the recorder did not keep up, and the metrics would describe a run "
+        "it did not see"
+    )
 
 
 def format_summary(metrics: dict[str, Any], out: Path) -> str:

@@ -29,9 +29,11 @@ FUTURE_EPOCH = "future_epoch"
 SEQ_JUMP = "seq_jump"
 
 
-def new_epoch() -> int:
-    """This session's epoch: the start time in ns, its low 16 bits random."""
-    return (time.time_ns() & ~0xFFFF) | secrets.randbits(16)
+def new_epoch(now_ns: int | None = None) -> int:
+    """This session's epoch: the start time in ns (`now_ns`, or the wall clock's), its low
+    16 bits random."""
+    start = time.time_ns() if now_ns is None else now_ns
+    return (start & ~0xFFFF) | secrets.randbits(16)
 
 
 @dataclass

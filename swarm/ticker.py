@@ -61,15 +61,40 @@ class LoopStats:
         }
 
 
+def wall_time() -> float:
+    """The wall-clock time now, as time.time(), or the simulated one of a loop that keeps it.
+
+    A loop with a `wall_time()` method (the in-process engine's simulated clock,
+    `sim.inproc`) is the clock of everything it runs: stamps, ages and epochs then follow
+    simulated time, and a run is the same whatever the machine's speed.
+    """
+    try:
+        loop = asyncio.get_running_loop()
+    except RuntimeError:
+        return time.time()
+    clock = getattr(loop, "wall_time", None)
+    return float(clock()) if clock is not None else time.time()
+
+
+def wall_time_ns() -> int:
+    """`wall_time()` in integer nanoseconds, as time.time_ns()."""
+    try:
+        loop = asyncio.get_running_loop()
+    except RuntimeError:
+        return time.time_ns()
+    clock = getattr(loop, "wall_time", None)
+    return int(clock() * 1e9) if clock is not None else time.time_ns()
+
+
 def wall_clock_at(loop_time: float) -> float:
-    """The wall-clock time (as time.time()) of an instant on the running loop's clock.
+    """The wall-clock time (as `wall_time()`) of an instant on the running loop's clock.
 
     A tick computes its state for its `now`; a stamp read from time.time() later in the tick
     would carry any stall in between (a GC pause, a slow step) into the published time, and a
     reader would place that state too late by as much (4 mm in a recorded trace for a 40 ms
     pause at 0.1 m/s).
     """
-    return time.time() - (asyncio.get_running_loop().time() - loop_time)
+    return wall_time() - (asyncio.get_running_loop().time() - loop_time)
 
 
 TickFn = Callable[[float], Awaitable[None] | None]

@@ -6,12 +6,12 @@ heartbeat rule), so a dead agent stops its simulated robot even without this wat
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping
 from typing import Any
 
 from swarm.bus import Bus
 from swarm.protocol import Command, Keys, encode
+from swarm.ticker import wall_time
 from tb3_driver.base import DriverError, Telemetry
 
 
@@ -29,7 +29,7 @@ class SimDriver:
     def send(self, v: float, w: float) -> None:
         self._seq += 1
         self._last = (v, w)
-        msg = Command(robot=self.name, seq=self._seq, stamp=time.time(), v=v, w=w)
+        msg = Command(robot=self.name, seq=self._seq, stamp=wall_time(), v=v, w=w)
         self._bus.put(self._key, encode(msg))
 
     async def stop(self) -> None:

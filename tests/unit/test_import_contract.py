@@ -39,7 +39,7 @@ MAY_IMPORT: dict[str, tuple[str, ...]] = {
         "swarm",
         "nav",
         "mocap_bridge",
-    ),  # its NatNet encoder; agent and leader run as processes
+    ),  # its NatNet encoder; agent and leader run as processes (but see MODULE_MAY_IMPORT)
     "doctor": ("swarm",),  # back ends' checks come through entry points
     "nav": ("swarm",),
     # recording, replay, plots and the live view: the sim's pure trace and figure code
@@ -51,6 +51,13 @@ MAY_IMPORT: dict[str, tuple[str, ...]] = {
         "sim.errors",
         "sim.report",
     ),  # maps and planners, for the sim's obstacles and the agents' paths
+}
+
+# A module that may import more than the rest of its package: the in-process engine runs
+# the agent, the leader and the sim driver in the sim's own process, and is imported only
+# when `swarm sim --engine inproc` asks for it; every other sim module still may not.
+MODULE_MAY_IMPORT: dict[str, tuple[str, ...]] = {
+    "sim.inproc": ("agent", "leader", "tb3_driver.sim"),
 }
 
 # Pure modules (with their submodules): no zenoh, no asyncio, even through what they import.
@@ -119,7 +126,7 @@ def layer_violations(graph: grimp.ImportGraph) -> list[str]:
         package = importer.split(".")[0]
         if package not in MAY_IMPORT:
             continue
-        allowed = (package, *MAY_IMPORT[package])
+        allowed = (package, *MAY_IMPORT[package], *MODULE_MAY_IMPORT.get(importer, ()))
         for imported in sorted(graph.find_modules_directly_imported_by(importer)):
             target = imported.split(".")[0]
             if target in MAY_IMPORT and not within(imported, allowed):
@@ -174,6 +181,8 @@ def test_every_installed_package_is_in_the_table() -> None:
         ("mocap_bridge.bridge", "leader.reference", "mocap_bridge may import: swarm"),
         ("tb3_driver.base", "sim.world", "tb3_driver.base imports sim.world"),
         ("sim.world", "agent.runtime", "sim may import: swarm, nav, mocap_bridge"),
+        ("sim.orchestrator", "leader.runtime", "sim may import: swarm, nav, mocap_bridge"),
+        ("sim.inproc", "tb3_driver.serial", "sim.inproc imports tb3_driver.serial"),
     ],
 )
 def test_a_forbidden_import_is_named(importer: str, imported: str, expect: str) -> None:

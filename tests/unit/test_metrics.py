@@ -16,11 +16,14 @@ from sim.metrics import (
     LeaderSample,
     aggregate_loops,
     build_trace,
+    deterministic_part,
     leader_xi_at,
     min_separation,
     settle_time,
     summarize,
+    trace_coverage,
 )
+from sim.report import coverage_problem
 from swarm.geometry import formation_points
 
 T0 = 1_700_000_000.0  # wall-clock stamps, as the world publishes them
@@ -333,3 +336,41 @@ def test_aggregate_loops_sums_counts_and_takes_worst_percentiles() -> None:
         "tick_compute_p99_ms": 0.0,
         "deadline_misses": 0,
     }
+
+
+# --- trace coverage ---------------------------------------------------------------------
+
+
+def test_a_trace_sampled_throughout_covers_the_run() -> None:
+    t = np.arange(0.005, 10.0, 0.01)
+    assert trace_coverage(t, 10.0, 0.01) == 1.0
+    # Late world ticks (15 ms instead of 10) are still within what the metrics resolve.
+    assert trace_coverage(np.arange(0.0, 10.0, 0.015), 10.0, 0.01) == 1.0
+
+
+def test_a_gap_in_the_trace_is_missing_from_its_coverage() -> None:
+    t = np.concatenate([np.arange(0.0, 4.0, 0.01), np.arange(6.0, 10.0, 0.01)])
+    # From the last sample before the gap (3.99 s) to the first after it (6.0 s), all but
+    # the 50 ms the one before covers is missing.
+    assert trace_coverage(t, 10.0, 0.01) == pytest.approx(1.0 - (2.01 - 0.05) / 10.0, abs=1e-6)
+
+
+def test_a_trace_that_stops_early_covers_only_its_part() -> None:
+    # The 16-robot ring of the issue: a trace of 1.2 s for a 40 s run.
+    t = np.arange(0.0, 1.2, 0.01)
+    assert trace_coverage(t, 40.0, 0.01) == pytest.approx(1.25 / 40.0, abs=1e-3)
+    assert trace_coverage(np.array([]), 40.0, 0.01) == 0.0
+
+
+def test_coverage_below_the_bound_is_a_reason_to_refuse_the_figures() -> None:
+    assert coverage_problem({"trace_coverage": 1.0}) is None
+    assert coverage_problem({"trace_coverage": 0.95}) is None
+    why = coverage_problem(
+        {"trace_coverage": 0.03, "sim_time_s": 40.0, "summary": {"world_max_gap_s": 38.8}}
+    )
+    assert why is not None and "3.0% of the 40.0 s run" in why and "38.8 s" in why
+
+
+def test_only_the_wall_clock_fields_are_left_out_of_the_comparison() -> None:
+    m = {"summary": {"rms_error_m": 0.1}, "engine": "inproc", "wall_s": 3.2, "processes": {}}
+    assert deterministic_part(m) == {"summary": {"rms_error_m": 0.1}, "engine": "inproc"}

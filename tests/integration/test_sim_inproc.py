@@ -1,0 +1,96 @@
+"""`swarm sim --engine inproc`: the same components in one process on a simulated clock.
+
+Nothing here depends on the machine's speed: the clock is simulated, so a loaded CI machine
+only makes the runs take longer, never changes their figures.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from simrun import assert_contract
+
+from sim.metrics import WALL_CLOCK_FIELDS, deterministic_part
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
+SIM = [sys.executable, "-m", "swarm", "sim", "--engine", "inproc"]
+
+
+def inproc(out: Path, *args: str, hash_seed: str = "0") -> dict[str, Any]:
+    res = subprocess.run(
+        [*SIM, "--out", str(out), "--no-live", *args],
+        capture_output=True,
+        text=True,
+        timeout=540,
+        check=False,
+        # Each run its own string hashing: the result must not depend on a set's order.
+        env={**os.environ, "PYTHONHASHSEED": hash_seed},
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    metrics: dict[str, Any] = json.loads((out / "metrics.json").read_text())
+    return metrics
+
+
+@pytest.fixture(scope="module")
+def circle(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    out = tmp_path_factory.mktemp("inproc")
+    args = ("--robots", "4", "--formation", "circle", "--duration", "12", "--steady-after", "8")
+    return out, inproc(out, *args)
+
+
+def test_a_circle_settles_as_in_the_process_engine(circle: tuple[Path, dict[str, Any]]) -> None:
+    out, m = circle
+    assert_contract(m, out, 4)
+    # The process engine's bound for the static circle (test_sim_acceptance).
+    assert m["summary"]["steady_max_error_m"] <= 0.02
+    assert m["summary"]["collisions"] == 0
+    assert all(p["settle_time_s"] is not None for p in m["per_robot"].values())
+    assert m["engine"] == "inproc"
+    assert m["sim_time_s"] == pytest.approx(12.0, abs=0.05)
+    assert m["trace_coverage"] == 1.0
+    assert m["wall_s"] > 0
+    assert set(m["processes"]) == {"sim"}
+    assert m["processes"]["sim"]["cpu_s"] > 0 and m["processes"]["sim"]["rss_mb"] > 0
+    # Every agent ticked at its rate on the simulated clock, without a miss.
+    assert m["loop"]["deadline_misses"] == 0
+    assert m["loop"]["ticks"] >= 4 * 50 * 11
+
+
+def test_the_same_seed_gives_the_same_metrics(
+    circle: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    first_out, first = circle
+    again = inproc(
+        tmp_path,
+        *("--robots", "4", "--formation", "circle", "--duration", "12", "--steady-after", "8"),
+        hash_seed="12345",
+    )
+    assert set(WALL_CLOCK_FIELDS) <= set(again)
+    assert json.dumps(deterministic_part(again)) == json.dumps(deterministic_part(first))
+    assert (tmp_path / "trace.csv").read_bytes() == (first_out / "trace.csv").read_bytes()
+
+
+def test_another_seed_gives_another_run(
+    circle: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    _, first = circle
+    other = inproc(tmp_path, "--robots", "4", "--duration", "3", "--seed", "7")
+    assert other["per_robot"] != first["per_robot"]
+
+
+def test_process_only_options_are_refused(tmp_path: Path) -> None:
+    res = subprocess.run(
+        [*SIM, "--out", str(tmp_path), "--no-live", "--kill", "tb3_1@2"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert res.returncode == 1
+    assert "--kill acts on processes: it needs --engine process" in res.stderr
