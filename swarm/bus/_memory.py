@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 from swarm.bus._base import Handler, LivelinessHandler, key_matches
 
+ROUTES_MAX = 4096
+
 
 @dataclass
 class _Sub:
@@ -25,6 +27,7 @@ class _Sub:
         self.open = False
         if self in self.hub.subs:
             self.hub.subs.remove(self)
+            self.hub.routes.clear()
 
 
 @dataclass
@@ -62,13 +65,28 @@ class MemoryHub:
     tokens: list[_Token] = field(default_factory=list)
     published: int = 0
     attachments: dict[str, bytes] = field(default_factory=dict)
+    # key -> the subscriptions it matches, in subscription order; cleared when they change.
+    # Matching a key against every key expression on every put made the in-process engine's
+    # bus cost O(subscriptions) per message: a third of a 16-robot run's time.
+    routes: dict[str, tuple[_Sub, ...]] = field(default_factory=dict)
+
+    def add(self, sub: _Sub) -> None:
+        self.subs.append(sub)
+        self.routes.clear()
+
+    def matching(self, key: str) -> tuple[_Sub, ...]:
+        found = self.routes.get(key)
+        if found is None:
+            if len(self.routes) >= ROUTES_MAX:  # keys made up by a test: stay bounded
+                self.routes.clear()
+            found = tuple(s for s in self.subs if key_matches(s.keyexpr, key))
+            self.routes[key] = found
+        return found
 
     def deliver(self, key: str, payload: bytes) -> None:
         self.published += 1
         loop = asyncio.get_running_loop()
-        for sub in list(self.subs):
-            if not key_matches(sub.keyexpr, key):
-                continue
+        for sub in self.matching(key):
             if sub.latest:
                 queued = key in sub.pending
                 sub.pending[key] = payload
@@ -114,7 +132,7 @@ class MemoryBus:
 
     def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> _Sub:
         sub = _Sub(keyexpr, handler, self.hub, latest)
-        self.hub.subs.append(sub)
+        self.hub.add(sub)
         self._own.append(sub)
         return sub
 
