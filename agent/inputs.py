@@ -20,6 +20,7 @@ import numpy as np
 from agent.envelope import Envelope, Refusals
 from agent.estimator import PoseFilter
 from agent.membership import informed_set
+from agent.navigate import FOLLOWING, GoalFollower
 from agent.safety import MotionTracker
 from swarm.config import SwarmConfig
 from swarm.freshness import Freshness
@@ -37,6 +38,10 @@ from swarm.protocol import (
 from swarm.ticker import wall_time, wall_time_ns
 
 FRAMES_SEEN_MAX = 256
+# Past the safety filter's sensing range, how much further others are still taken from a
+# frame: two robots closing at full speed (0.44 m/s) need more than a second to cross it,
+# so one that enters the range has been tracked for that long (its velocity known).
+FRAME_CUT_MARGIN_M = 0.5
 # A configured robot never seen alive this long after start counts as gone (for failover).
 MEMBERSHIP_GRACE_S = 5.0
 M = TypeVar("M", bound=Message)
@@ -90,6 +95,14 @@ class AgentInputs:
     start_frame: tuple[float, float, float, float] | None
     formation_version: int
     formation_epoch: int
+    goal: GoalFollower
+    _robot_set: frozenset[str] | None = None
+    _informed_for: frozenset[str] | None = None  # the robots gone when `informed` was decided
+
+    @property
+    def _frame_cut_m(self) -> float:
+        """How far from us another robot's pose is still taken from a frame."""
+        return self.cfg.safety.sensing_range_m + FRAME_CUT_MARGIN_M
 
     def _now(self) -> float:
         assert self._loop is not None
@@ -122,13 +135,26 @@ class AgentInputs:
             self.counters.spoofed += 1
             return
         self._frame_at = self._now()
-        names = self.cfg.robot_names
+        if self._robot_set is None:
+            self._robot_set = frozenset(self.cfg.robot_names)
+        names = self._robot_set
+        # Only the robots the safety filter could soon see matter (while no goal is being
+        # followed, whose planner goes round every robot): the rest cost each agent a
+        # Python step per robot per frame, O(swarm) for each, O(swarm^2) for a swarm.
+        mine = msg.poses.get(self.robot)
+        cut = None if mine is None or self.goal.state in FOLLOWING else self._frame_cut_m
         for who, (x, y, yaw) in msg.poses.items():
             if who not in names:
                 self.counters.spoofed += 1
                 continue
             if who == self.robot and msg.frame == 0:
                 continue  # unnumbered: not told apart from the per-robot copy, taken instead
+            if cut is not None and who != self.robot:
+                assert mine is not None
+                if (x - mine[0]) ** 2 + (y - mine[1]) ** 2 > cut * cut:
+                    if self.others.pop(who, None) is not None:
+                        self.motion.forget(who)  # no ghost of it where it left the cut
+                    continue
             # The frame was validated as a whole: its entries need no second validation.
             pose = Pose.model_construct(
                 robot=who, x=x, y=y, yaw=yaw, stamp=msg.stamp, frame=msg.frame, valid=True
@@ -252,6 +278,11 @@ class AgentInputs:
         if self._now() - self._started_at > MEMBERSHIP_GRACE_S:
             gone |= set(names) - self.seen
         gone.discard(self.robot)
+        key = frozenset(gone)
+        if key == self._informed_for:
+            return  # who is gone decides it alone: every liveliness change and status
+            # period of a 100-robot swarm recomputing it was O(swarm^2) each, for nothing
+        self._informed_for = key
         alive = [n for n in names if n not in gone]
         now_informed = self.robot in informed_set(
             names, self.cfg.adjacency, self.cfg.graph.informed, alive

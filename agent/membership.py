@@ -35,15 +35,15 @@ def informed_set(
 ) -> set[str]:
     """The robots that should follow the leader, given who is alive."""
     index = {n: i for i, n in enumerate(names)}
-    live = [n for n in names if n in set(alive)]
+    alive_set = set(alive)
+    live = [n for n in names if n in alive_set]
     configured_set = set(configured)
     informed = {n for n in live if n in configured_set}
     lost = [index[n] for n in configured_set - set(live) if n in index]
     live_idx = [index[n] for n in live]
-    sub = np.zeros_like(adjacency)
-    for i in live_idx:
-        for j in live_idx:
-            sub[i, j] = adjacency[i, j]
+    mask = np.zeros(len(adjacency), dtype=bool)
+    mask[live_idx] = True
+    sub = np.where(mask[:, None] & mask[None, :], adjacency, 0.0)
     remaining = set(live_idx)
     while remaining:
         seed = min(remaining)

@@ -235,8 +235,7 @@ def write_report(out: Path, rows: list[str], profiles: list[tuple[Case, list[str
         lines += [
             f"## Where the time goes: {case.name} ({case.robots} robots at {case.rate_hz:g} Hz)",
             "",
-            "cProfile of a short run (own time per function, whole process, start-up "
-            "included):",
+            "cProfile of a short run (own time per function, whole process, start-up included):",
             "",
             "| function | calls | own s | share | cumulative s |",
             "| --- | --- | --- | --- | --- |",

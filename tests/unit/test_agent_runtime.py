@@ -13,6 +13,7 @@ from typing import Any
 import msgpack
 import pytest
 
+from agent.inputs import FRAME_CUT_MARGIN_M
 from agent.runtime import AgentRuntime
 from swarm.bus import MemoryBus, MemoryHub
 from swarm.config import SwarmConfig, default_config, parse_config
@@ -487,5 +488,25 @@ def test_sim_driver_behind_a_watchdog_publishes_commands() -> None:
         assert (commands[-1].v, commands[-1].w) == (0.0, 0.0)
         await world.close()
         await bus.close()
+
+    asyncio.run(main())
+
+
+def test_a_frame_gives_the_safety_filter_only_the_robots_near_enough_to_matter() -> None:
+    async def main() -> None:
+        async with running() as (rt, _driver, _world):
+            cut = CONFIG.safety.sensing_range_m + FRAME_CUT_MARGIN_M
+            me = (1.0, 1.0, 0.0)
+            near = (1.0 + cut - 0.01, 1.0, 0.0)
+            far = (1.0, 1.0 + cut + 0.01, 0.0)
+            rt.on_frame(KEYS.poses("mocap"), frame_msg(1, {"tb3_1": me, "tb3_2": near}))
+            rt.on_frame(KEYS.poses("mocap"), frame_msg(2, {"tb3_1": me, "tb3_3": far}))
+            assert set(rt.others) == {"tb3_2"}
+            # One that leaves the cut is forgotten, not kept where it was last seen.
+            rt.on_frame(KEYS.poses("mocap"), frame_msg(3, {"tb3_1": me, "tb3_2": far}))
+            assert rt.others == {}
+            # Without our own pose in the frame there is nothing to cut by: all are taken.
+            rt.on_frame(KEYS.poses("mocap"), frame_msg(4, {"tb3_3": far}))
+            assert set(rt.others) == {"tb3_3"}
 
     asyncio.run(main())
