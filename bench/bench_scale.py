@@ -40,6 +40,7 @@ RESULTS = HERE / "results"
 RUNS = ROOT / "runs" / "bench-scale"
 SPACING_M = 0.6
 SIM_S = 60.0
+PROFILE_ONLY_ROBOTS = 1000
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,8 @@ class Case:
     dx_m: float
     turn_deg: float
     goal_wall_s: float  # the acceptance goal for 60 simulated seconds
+    pose_rate_hz: float = 120.0  # the world's mocap rate (each robot's own pose)
+    others_hz: float = 0.0  # safety.others_pose_rate_hz: the frames an agent takes (0: all)
 
     @property
     def robots(self) -> int:
@@ -60,9 +63,10 @@ class Case:
 
 CASES = (
     Case("grid-16", 4, 4, 50.0, 25.0, 2.0, 20.0, 60.0),
-    Case("grid-100", 10, 10, 50.0, 25.0, 2.0, 20.0, 60.0),
+    Case("grid-100", 10, 10, 50.0, 25.0, 2.0, 20.0, 60.0, others_hz=30.0),
     # A corner robot of a 40 x 25 grid is 13.9 m from the centre: 5 deg move it 1.2 m.
-    Case("grid-1000", 40, 25, 10.0, 40.0, 1.0, 5.0, 600.0),
+    # At 10 Hz control a 120 Hz mocap is wasted: 30 Hz, the others' poses at 10 Hz.
+    Case("grid-1000", 40, 25, 10.0, 40.0, 1.0, 5.0, 600.0, pose_rate_hz=30.0, others_hz=10.0),
 )
 
 
@@ -106,6 +110,8 @@ def write_case(case: Case, out: Path) -> tuple[Path, Path]:
     formation.write_text(tomli_w.dumps(grid_formation(case)))
     cfg = default_config(case.robots)
     cfg["control"] = {"rate_hz": case.rate_hz}
+    cfg["world"] = {"pose_rate_hz": case.pose_rate_hz}
+    cfg["safety"] = {"others_pose_rate_hz": case.others_hz}
     # The envelope refuses offsets past 10 m: a large grid's corners are further out.
     corner = SPACING_M * math.hypot(case.cols - 1, case.rows - 1) / 2.0
     cfg["envelope"] = {"max_offset_m": max(10.0, math.ceil(corner + 1.0))}
@@ -176,9 +182,12 @@ def result_row(case: Case, m: dict[str, Any]) -> str:
     ok = "yes" if projected <= case.goal_wall_s else "no"
     cpu = m["processes"]["sim"]["cpu_s"]
     per_robot_ms = 1e3 * cpu / max(reached, 1e-9) / case.robots
+    cpu_projected = SIM_S * cpu / reached if reached > 0 else math.inf
     return (
-        f"| {case.name} | {case.robots} | {case.rate_hz:g} | {reached:.1f} | {wall:.0f} "
-        f"| {speed:.3f} | {projected:.0f} (goal {case.goal_wall_s:.0f}: {ok}) "
+        f"| {case.name} | {case.robots} | {case.rate_hz:g} | {case.pose_rate_hz:g} "
+        f"| {case.others_hz or case.pose_rate_hz:g} | {reached:.1f} | {wall:.0f} "
+        f"| {cpu:.0f} | {speed:.3f} | {projected:.0f} (goal {case.goal_wall_s:.0f}: {ok}) "
+        f"| {cpu_projected:.0f} "
         f"| {per_robot_ms:.0f} | {m['processes']['sim']['rss_mb']:.0f} "
         f"| {s['steady_max_error_m']} | {s['collisions']} | {s['min_separation_m']} "
         f"| {m['trace_coverage']} |"
@@ -201,13 +210,20 @@ def main(argv: list[str] | None = None) -> int:
     rows, profiles = [], []
     for case in cases:
         print(f"bench_scale: {case.name} ({case.robots} robots at {case.rate_hz:g} Hz)", flush=True)
-        m = run_case(case, SIM_S, args.budget_s)
-        rows.append(result_row(case, m))
-        print(rows[-1], flush=True)
-        if case.robots >= 100 and not args.quick:
-            prof = RUNS / f"{case.name}.prof"
-            run_case(case, args.profile_s, args.budget_s, profile=prof)
+        prof = RUNS / f"{case.name}.prof"
+        if case.robots >= PROFILE_ONLY_ROBOTS:
+            # Far from its goal: one run, profiled, tells both its speed (cProfile makes it
+            # slower, so the figure is pessimistic) and where the time goes.
+            m = run_case(case, SIM_S, args.budget_s, profile=prof)
+            rows.append(result_row(case, m) + " profiled")
             profiles.append((case, profile_table(prof)))
+        else:
+            m = run_case(case, SIM_S, args.budget_s)
+            rows.append(result_row(case, m))
+            if case.robots >= 100 and not args.quick:
+                run_case(case, args.profile_s, args.budget_s, profile=prof)
+                profiles.append((case, profile_table(prof)))
+        print(rows[-1], flush=True)
     write_report(args.out, rows, profiles)
     print(f"bench_scale: wrote {args.out}")
     return 0
@@ -222,12 +238,16 @@ def write_report(out: Path, rows: list[str], profiles: list[tuple[Case, list[str
         "turn, then a hold, 60 simulated seconds in all. A case past its wall budget is "
         "interrupted; `projected` is the wall time 60 simulated seconds would take at the "
         "speed reached. `CPU/robot` is CPU milliseconds per simulated second per robot "
-        "(world, leader and recorder included). Errors are steady max after 10 s.",
+        "(world, leader and recorder included). Errors are steady max after 10 s. The "
+        "machine was shared: `CPU s` (this process's user + system time) is the fairer "
+        "measure of the engine's speed, wall time the one the goals are set in.",
         "",
-        "| case | robots | Hz | sim s reached | wall s | sim s per wall s | projected wall s "
-        "for 60 sim s | CPU/robot ms per sim s | peak RSS MiB | steady max m | collisions "
+        "| case | robots | Hz | mocap Hz | others' poses Hz | sim s reached | wall s | CPU s "
+        "| sim s per wall s | projected wall s for 60 sim s | projected CPU s for 60 sim s "
+        "| CPU/robot ms per sim s | peak RSS MiB | steady max m | collisions "
         "| min separation m | trace coverage |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- "
+        "| --- | --- | --- |",
         *rows,
         "",
     ]

@@ -55,6 +55,7 @@ BENCHES = (
     Bench("navigation", _script("navigation"), (), "navigation.md, navigation/"),
     Bench("recording", _script("recording"), ("--duration", "20"), "recording.md"),
     Bench("faults", _script("faults"), ("--quick",), "faults.md"),
+    Bench("scale", _script("scale"), ("--quick",), "scale.md"),
 )
 
 

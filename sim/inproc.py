@@ -213,8 +213,11 @@ class InprocRun(_Run):
             pose_fresh_s=cfg.timeouts.pose_s,
         )
         self._add("leader", leader.run, leader_bus)
+        hz = cfg.safety.others_pose_rate_hz
+        # As `swarm agent` asks Zenoh: the frames thinned, the agent's own key at full rate.
+        downsample = ((self.keys.poses("*"), hz),) if hz > 0 else ()
         for r in self.robots:
-            bus: Bus = MemoryBus(hub)
+            bus: Bus = MemoryBus(hub, downsample)
             if self.opts.partitions:
                 bus = FaultyBus(bus, self.keys.fault(r))
             agent = AgentRuntime(bus, cfg, r, SimDriver(r, bus, cfg.name))

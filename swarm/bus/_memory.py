@@ -1,7 +1,10 @@
-"""An in-process bus for unit tests: same interface and delivery semantics as `ZenohBus`.
+"""An in-process bus: same interface and delivery semantics as `ZenohBus`.
 
 Delivery is deferred with `call_soon`, as samples from Zenoh arrive on a later loop turn;
-several `MemoryBus` objects on one `MemoryHub` behave like processes on one router.
+several `MemoryBus` objects on one `MemoryHub` behave like processes on one router. It
+serves the unit tests and `swarm sim --engine inproc`. A bus's `downsample` rules thin what
+it receives as `BusProfile.downsample` does Zenoh's ingress: a sample of a matching key
+within 1/freq (loop time) of the last one let through is dropped.
 """
 
 from __future__ import annotations
@@ -22,6 +25,19 @@ class _Sub:
     latest: bool = False
     open: bool = True
     pending: dict[str, bytes] = field(default_factory=dict)  # latest: undelivered, by key
+    downsample: tuple[tuple[str, float], ...] = ()  # (keyexpr, min period s) of its bus
+    passed: dict[tuple[str, str], float] = field(default_factory=dict)  # (rule, key) -> at
+
+    def thinned(self, key: str, now: float) -> bool:
+        """Whether a downsampling rule of the bus drops this sample."""
+        for keyexpr, period in self.downsample:
+            if not key_matches(keyexpr, key):
+                continue
+            last = self.passed.get((keyexpr, key))
+            if last is not None and now - last < period:
+                return True
+            self.passed[(keyexpr, key)] = now
+        return False
 
     def close(self) -> None:
         self.open = False
@@ -87,6 +103,8 @@ class MemoryHub:
         self.published += 1
         loop = asyncio.get_running_loop()
         for sub in self.matching(key):
+            if sub.downsample and sub.thinned(key, loop.time()):
+                continue
             if sub.latest:
                 queued = key in sub.pending
                 sub.pending[key] = payload
@@ -121,9 +139,15 @@ def _notify_if_open(sub: _LiveSub, key: str, alive: bool) -> None:
 class MemoryBus:
     """A bus whose messages stay in this process; share a hub to connect several."""
 
-    def __init__(self, hub: MemoryHub | None = None) -> None:
+    def __init__(
+        self, hub: MemoryHub | None = None, downsample: tuple[tuple[str, float], ...] = ()
+    ) -> None:
         self.hub = hub if hub is not None else MemoryHub()
         self._own: list[_Sub | _LiveSub | _Token] = []
+        for keyexpr, hz in downsample:
+            if not hz > 0:
+                raise ValueError(f"downsample {keyexpr}: frequency must be > 0, got {hz}")
+        self._downsample = tuple((k, 1.0 / hz) for k, hz in downsample)
 
     def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         self.hub.deliver(key, payload)
@@ -131,7 +155,7 @@ class MemoryBus:
             self.hub.attachments[key] = attachment
 
     def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> _Sub:
-        sub = _Sub(keyexpr, handler, self.hub, latest)
+        sub = _Sub(keyexpr, handler, self.hub, latest, downsample=self._downsample)
         self.hub.add(sub)
         self._own.append(sub)
         return sub

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Callable
 
 import pytest
@@ -276,3 +277,37 @@ def test_a_latest_subscription_gets_only_the_newest_undelivered_sample_per_key()
         await bus.close()
 
     asyncio.run(main())
+
+
+def test_downsampling_thins_what_a_bus_receives_of_matching_keys_only() -> None:
+    async def main() -> None:
+        hub = MemoryHub()
+        thin = MemoryBus(hub, downsample=(("swarm/a/poses/*", 10.0),))
+        full = MemoryBus(hub)
+        got_thin: list[str] = []
+        got_full: list[str] = []
+        thin.subscribe("swarm/a/**", lambda k, p: got_thin.append(p.decode()))
+        full.subscribe("swarm/a/**", lambda k, p: got_full.append(p.decode()))
+        loop = asyncio.get_running_loop()
+        start = loop.time()
+        n = 0
+        while loop.time() - start < 0.5:  # 0.5 s of 100 Hz frames and 100 Hz own poses
+            full.put("swarm/a/poses/world", f"frame{n}".encode())
+            full.put("swarm/a/pose/tb3_1", f"pose{n}".encode())
+            n += 1
+            await asyncio.sleep(0.01)
+        await asyncio.sleep(0.02)
+        frames_thin = [x for x in got_thin if x.startswith("frame")]
+        frames_full = [x for x in got_full if x.startswith("frame")]
+        assert len(frames_full) == n
+        # At most one frame per 0.1 s (the first is let through); the own pose untouched.
+        assert 1 <= len(frames_thin) <= math.ceil((loop.time() - start) / 0.1) + 1
+        assert frames_thin[0] == "frame0"
+        assert [x for x in got_thin if x.startswith("pose")] == [f"pose{i}" for i in range(n)]
+
+    asyncio.run(main())
+
+
+def test_a_downsampling_rule_needs_a_positive_frequency() -> None:
+    with pytest.raises(ValueError, match="frequency must be > 0"):
+        MemoryBus(downsample=(("swarm/a/poses/*", 0.0),))
