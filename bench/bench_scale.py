@@ -1,19 +1,19 @@
-"""How far the in-process engine scales: 100 robots at 50 Hz, 1000 at 10 Hz, and where the
-time goes.
+"""How far the in-process engine scales: 100 robots at 50 Hz, 1000 at 10 Hz, and where the time
+goes.
 
 Run: `python bench/bench_scale.py [--quick] [--budget-s S] [--profile-s S]`. Writes
 bench/results/scale.md (run folders under runs/bench-scale/).
 
-Each case is `swarm sim --engine inproc` on a grid formation written here (0.6 m apart,
-a lattice graph, one informed robot in ten, starting in its slots) that holds 5 s, then
-translates and turns, then holds to the end of its 60 simulated seconds. A case gets a wall
-budget: past it the run is interrupted (SIGINT: the run folder is still written, marked
-`interrupted`), so the table says how many simulated seconds it reached and at what speed
-instead of running for hours. A profiled case (cProfile, a few simulated seconds) says which
-functions the time goes to.
+Each case is `swarm sim --engine inproc` on a grid formation written here (0.6 m apart, a
+lattice graph, the centre robot of each 3 x 3 block informed, starting in its slots) that
+holds 5 s, then translates and turns, then holds to the end of its 60 simulated seconds. A
+case gets a wall budget: past it the run is interrupted (SIGINT: the run folder is still
+written, marked `interrupted`), so the table says how many simulated seconds it reached and
+at what speed instead of running for hours. A profiled case (cProfile, a few simulated
+seconds) says which functions the time goes to.
 
-The figures are of the machine the script ran on (2 cores shared with other work: wall
-times move with the load; the simulated results do not, the clock being simulated).
+The figures are of the machine the script ran on (2 cores shared with other work: wall times
+move with the load; the simulated results do not, the clock being simulated).
 """
 
 from __future__ import annotations
@@ -82,7 +82,14 @@ def grid_formation(case: Case) -> dict[str, Any]:
                 edges.append([k, k + 1])
             if i + 1 < case.rows:
                 edges.append([k, k + case.cols])
-    informed = list(range(1, case.robots + 1, 10))
+    # The centre robot of each 3 x 3 block hears the leader: none is more than two hops
+    # from one (along a row of the lattice the estimate lags by hops behind a moving leader).
+    informed = [
+        i * case.cols + j + 1
+        for i in range(case.rows)
+        for j in range(case.cols)
+        if i % 3 == min(1, case.rows - 1) % 3 and j % 3 == min(1, case.cols - 1) % 3
+    ]
     return {
         "name": case.name,
         "description": f"{case.cols} x {case.rows} grid, {SPACING_M} m apart: translates and turns",
@@ -173,7 +180,7 @@ def profile_table(path: Path, top: int = 14) -> list[str]:
     return rows
 
 
-def result_row(case: Case, m: dict[str, Any]) -> str:
+def result_row(case: Case, m: dict[str, Any], note: str = "") -> str:
     s = m["summary"]
     reached = float(m.get("sim_time_s", 0.0))
     wall = float(m["wall_s"])
@@ -190,7 +197,7 @@ def result_row(case: Case, m: dict[str, Any]) -> str:
         f"| {cpu_projected:.0f} "
         f"| {per_robot_ms:.0f} | {m['processes']['sim']['rss_mb']:.0f} "
         f"| {s['steady_max_error_m']} | {s['collisions']} | {s['min_separation_m']} "
-        f"| {m['trace_coverage']} |"
+        f"| {m['trace_coverage']} | {note} |"
     )
 
 
@@ -201,6 +208,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile-s", type=float, default=2.0, help="Simulated s profiled.")
     ap.add_argument("--only", help="Comma-separated case names.")
     ap.add_argument("--out", type=Path, default=RESULTS / "scale.md")
+    ap.add_argument(
+        "--reuse", action="store_true", help="Rebuild the report from the last runs; run nothing."
+    )
     args = ap.parse_args(argv)
     cases = [c for c in CASES if args.only is None or c.name in args.only.split(",")]
     if args.quick:
@@ -211,22 +221,71 @@ def main(argv: list[str] | None = None) -> int:
     for case in cases:
         print(f"bench_scale: {case.name} ({case.robots} robots at {case.rate_hz:g} Hz)", flush=True)
         prof = RUNS / f"{case.name}.prof"
-        if case.robots >= PROFILE_ONLY_ROBOTS:
+        profiled = case.robots >= PROFILE_ONLY_ROBOTS
+        if args.reuse:
+            folder = RUNS / (case.name + ("-profile" if profiled else ""))
+            m = json.loads((folder / "metrics.json").read_text())
+        elif profiled:
             # Far from its goal: one run, profiled, tells both its speed (cProfile makes it
             # slower, so the figure is pessimistic) and where the time goes.
             m = run_case(case, SIM_S, args.budget_s, profile=prof)
-            rows.append(result_row(case, m) + " profiled")
-            profiles.append((case, profile_table(prof)))
         else:
             m = run_case(case, SIM_S, args.budget_s)
-            rows.append(result_row(case, m))
             if case.robots >= 100 and not args.quick:
                 run_case(case, args.profile_s, args.budget_s, profile=prof)
-                profiles.append((case, profile_table(prof)))
+        rows.append(result_row(case, m, "profiled (slower)" if profiled else ""))
+        if prof.exists() and case.robots >= 100 and not args.quick:
+            profiles.append((case, profile_table(prof)))
         print(rows[-1], flush=True)
     write_report(args.out, rows, profiles)
     print(f"bench_scale: wrote {args.out}")
     return 0
+
+
+FINDINGS = [
+    "## What was O(swarm^2), and what is still",
+    "",
+    "Found with cProfile on this engine (figures of profiled runs on the shared 2-core "
+    "machine; each fix is in the commit that names it):",
+    "",
+    "- **The in-memory bus matched every key against every subscription** on every put "
+    "(`swarm.bus._memory`, `key_matches`): 30 % of a 16-robot run (22 of 73 s). Each key's "
+    "subscriptions are now looked up once and kept until the subscriptions change.",
+    "- **Every agent recomputed who is informed on every liveliness change and status "
+    "period** (`agent.membership.informed_set`, itself O(N^2) in Python): at start-up every "
+    "agent hears every robot arrive, N^2 calls of O(N^2). 31 % of a 100-robot run (117 of "
+    "379 s over 2 simulated s). It is now decided once per change of the set of robots "
+    "gone, and the function builds its masked graph with numpy.",
+    "- **Every agent took every robot's pose from every frame** (`agent.inputs.on_frame`, "
+    "`_take_pose`: a pydantic object, the envelope check and the velocity tracker per "
+    "robot): 15 % of the same run. An agent now takes only the robots within its safety "
+    "filter's sensing range plus 0.5 m (all while it follows a goal), and forgets those that "
+    "leave it.",
+    "- **Still O(N) per agent per frame, O(N^2) per frame for the swarm: decoding the "
+    "frame.** Every agent validates the whole `poses` message (N names against the name "
+    "pattern, 3 N numbers): 30 us of CPU at 16 robots, 180 us at 100, 2.3-2.7 ms at 1000. "
+    "A 1000-robot swarm whose agents take 10 frames a second spends 25 CPU seconds per "
+    "simulated second on that alone. Thinning the frames (`safety.others_pose_rate_hz`, "
+    "which the in-memory bus now honours as Zenoh does) divides it; only frames cut by area "
+    "(a key per tile of the arena, each agent subscribed to the tiles within its sensing "
+    "range) would make it O(robots nearby): a protocol change, left to the issue's item 2.",
+    "- Also O(N) per frame, once: the world publishes N per-robot `pose/<robot>` messages "
+    "beside the frame and draws each robot's noise apart; the recorder decodes the 100 Hz "
+    "ground truth (2 N vectors). And O(N^2) once per run: the minimum separation over all "
+    "pairs, in the plan check (`leader.feasibility.peaks_of`) and in the metrics "
+    "(`sim.metrics.min_separation`), Python loops over N (N - 1) / 2 pairs.",
+    "- **What does not grow with the swarm, and is too slow for the goals anyway: an "
+    "agent's own work.** In the profiled 100-robot run the agents' ticks (estimate, "
+    "consensus, tracking, the safety filter over the robots in range, publishing) were 43 % "
+    "of the time, 1.4 ms a tick under cProfile (about 0.9 ms without); their own poses at "
+    "120 Hz (decode and the pose filter's update) 12 %; the frames (decode, then the robots "
+    "within the cut) 22 %. 100 robots at 50 Hz are 5000 ticks a simulated second, 4-5 CPU "
+    "seconds before anything else: the 60 s goal for 60 simulated seconds needs an agent "
+    "tick about five times cheaper (or the robots spread over processes), and the "
+    "1000-robot goal (10 Hz: 10 000 ticks a simulated second, 1 s of wall time for each) "
+    "the same and the frames cut by area.",
+    "",
+]
 
 
 def write_report(out: Path, rows: list[str], profiles: list[tuple[Case, list[str]]]) -> None:
@@ -234,23 +293,24 @@ def write_report(out: Path, rows: list[str], profiles: list[tuple[Case, list[str
         "# Scale: the in-process engine (`swarm sim --engine inproc`)",
         "",
         "Written by `python bench/bench_scale.py`. Grids 0.6 m apart on a lattice graph, one "
-        "informed robot in ten, starting in their slots: 5 s hold, then a translation and a "
-        "turn, then a hold, 60 simulated seconds in all. A case past its wall budget is "
-        "interrupted; `projected` is the wall time 60 simulated seconds would take at the "
-        "speed reached. `CPU/robot` is CPU milliseconds per simulated second per robot "
-        "(world, leader and recorder included). Errors are steady max after 10 s. The "
+        "informed robot in each 3 x 3 block, starting in their slots: 5 s hold, then a "
+        "translation and a turn, then a hold, 60 simulated seconds in all. A case past its "
+        "wall budget is interrupted; `projected` is the wall time 60 simulated seconds would "
+        "take at the speed reached. `CPU/robot` is CPU milliseconds per simulated second per "
+        "robot (world, leader and recorder included). Errors are steady max after 10 s. The "
         "machine was shared: `CPU s` (this process's user + system time) is the fairer "
         "measure of the engine's speed, wall time the one the goals are set in.",
         "",
         "| case | robots | Hz | mocap Hz | others' poses Hz | sim s reached | wall s | CPU s "
         "| sim s per wall s | projected wall s for 60 sim s | projected CPU s for 60 sim s "
         "| CPU/robot ms per sim s | peak RSS MiB | steady max m | collisions "
-        "| min separation m | trace coverage |",
+        "| min separation m | trace coverage | note |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- "
-        "| --- | --- | --- |",
+        "| --- | --- | --- | --- |",
         *rows,
         "",
     ]
+    lines += FINDINGS
     for case, table in profiles:
         lines += [
             f"## Where the time goes: {case.name} ({case.robots} robots at {case.rate_hz:g} Hz)",

@@ -27,12 +27,18 @@ class _Sub:
     pending: dict[str, bytes] = field(default_factory=dict)  # latest: undelivered, by key
     downsample: tuple[tuple[str, float], ...] = ()  # (keyexpr, min period s) of its bus
     passed: dict[tuple[str, str], float] = field(default_factory=dict)  # (rule, key) -> at
+    rules: dict[str, tuple[tuple[str, float], ...]] = field(default_factory=dict)  # by key
 
     def thinned(self, key: str, now: float) -> bool:
         """Whether a downsampling rule of the bus drops this sample."""
-        for keyexpr, period in self.downsample:
-            if not key_matches(keyexpr, key):
-                continue
+        rules = self.rules.get(key)
+        if rules is None:
+            if len(self.rules) >= ROUTES_MAX:  # keys made up by a test: stay bounded
+                self.rules.clear()
+                self.passed.clear()
+            rules = tuple((k, period) for k, period in self.downsample if key_matches(k, key))
+            self.rules[key] = rules
+        for keyexpr, period in rules:
             last = self.passed.get((keyexpr, key))
             if last is not None and now - last < period:
                 return True
