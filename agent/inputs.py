@@ -12,7 +12,6 @@ declared below.
 from __future__ import annotations
 
 import asyncio
-import time
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -21,6 +20,7 @@ import numpy as np
 from agent.envelope import Envelope, Refusals
 from agent.estimator import PoseFilter
 from agent.membership import informed_set
+from agent.navigate import FOLLOWING, GoalFollower
 from agent.safety import MotionTracker
 from swarm.config import SwarmConfig
 from swarm.freshness import Freshness
@@ -35,8 +35,13 @@ from swarm.protocol import (
     ProtocolError,
     decode,
 )
+from swarm.ticker import wall_time, wall_time_ns
 
 FRAMES_SEEN_MAX = 256
+# Past the safety filter's sensing range, how much further others are still taken from a
+# frame: two robots closing at full speed (0.44 m/s) need more than a second to cross it,
+# so one that enters the range has been tracked for that long (its velocity known).
+FRAME_CUT_MARGIN_M = 0.5
 # A configured robot never seen alive this long after start counts as gone (for failover).
 MEMBERSHIP_GRACE_S = 5.0
 M = TypeVar("M", bound=Message)
@@ -90,6 +95,14 @@ class AgentInputs:
     start_frame: tuple[float, float, float, float] | None
     formation_version: int
     formation_epoch: int
+    goal: GoalFollower
+    _robot_set: frozenset[str] | None = None
+    _informed_for: frozenset[str] | None = None  # the robots gone when `informed` was decided
+
+    @property
+    def _frame_cut_m(self) -> float:
+        """How far from us another robot's pose is still taken from a frame."""
+        return self.cfg.safety.sensing_range_m + FRAME_CUT_MARGIN_M
 
     def _now(self) -> float:
         assert self._loop is not None
@@ -122,13 +135,26 @@ class AgentInputs:
             self.counters.spoofed += 1
             return
         self._frame_at = self._now()
-        names = self.cfg.robot_names
+        if self._robot_set is None:
+            self._robot_set = frozenset(self.cfg.robot_names)
+        names = self._robot_set
+        # Only the robots the safety filter could soon see matter (while no goal is being
+        # followed, whose planner goes round every robot): the rest cost each agent a
+        # Python step per robot per frame, O(swarm) for each, O(swarm^2) for a swarm.
+        mine = msg.poses.get(self.robot)
+        cut = None if mine is None or self.goal.state in FOLLOWING else self._frame_cut_m
         for who, (x, y, yaw) in msg.poses.items():
             if who not in names:
                 self.counters.spoofed += 1
                 continue
             if who == self.robot and msg.frame == 0:
                 continue  # unnumbered: not told apart from the per-robot copy, taken instead
+            if cut is not None and who != self.robot:
+                assert mine is not None
+                if (x - mine[0]) ** 2 + (y - mine[1]) ** 2 > cut * cut:
+                    if self.others.pop(who, None) is not None:
+                        self.motion.forget(who)  # no ghost of it where it left the cut
+                    continue
             # The frame was validated as a whole: its entries need no second validation.
             pose = Pose.model_construct(
                 robot=who, x=x, y=y, yaw=yaw, stamp=msg.stamp, frame=msg.frame, valid=True
@@ -173,7 +199,7 @@ class AgentInputs:
         self.pose = Received(msg, now)
         self.refusals.accept("pose")
         # The pose was taken `latency` ago (source stamp, bounded: clocks may differ).
-        latency = min(max(time.time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
+        latency = min(max(wall_time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
         self.pose_filter.update(msg.x, msg.y, msg.yaw, now - latency)
 
     def on_state(self, key: str, payload: bytes) -> None:
@@ -184,7 +210,7 @@ class AgentInputs:
         if msg.robot != who or who not in self.neighbours:
             self.counters.spoofed += 1
             return
-        if self.freshness.check(who, msg.epoch, msg.seq, self._now(), time.time_ns()):
+        if self.freshness.check(who, msg.epoch, msg.seq, self._now(), wall_time_ns()):
             self.counters.stale += 1
             return
         absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel, neighbour=True)
@@ -198,7 +224,7 @@ class AgentInputs:
         msg = self._decode(key, payload, LeaderState)
         if msg is None:
             return
-        if self.freshness.check("leader", msg.epoch, msg.seq, self._now(), time.time_ns()):
+        if self.freshness.check("leader", msg.epoch, msg.seq, self._now(), wall_time_ns()):
             self.counters.stale += 1
             return
         absurd = self.envelope.check_state(msg.xi, msg.xi_rate, msg.xi_accel)
@@ -216,7 +242,7 @@ class AgentInputs:
             return  # the periodic republication of the template we hold
         # A template never goes back: an older version, or one of an older leader session.
         if self.freshness.check(
-            "leader formation", msg.epoch, msg.version, self._now(), time.time_ns()
+            "leader formation", msg.epoch, msg.version, self._now(), wall_time_ns()
         ):
             self.counters.stale += 1
             return
@@ -252,6 +278,11 @@ class AgentInputs:
         if self._now() - self._started_at > MEMBERSHIP_GRACE_S:
             gone |= set(names) - self.seen
         gone.discard(self.robot)
+        key = frozenset(gone)
+        if key == self._informed_for:
+            return  # who is gone decides it alone: every liveliness change and status
+            # period of a 100-robot swarm recomputing it was O(swarm^2) each, for nothing
+        self._informed_for = key
         alive = [n for n in names if n not in gone]
         now_informed = self.robot in informed_set(
             names, self.cfg.adjacency, self.cfg.graph.informed, alive

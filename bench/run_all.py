@@ -61,6 +61,7 @@ BENCHES = (
     ),
     Bench("recording", _script("recording"), ("--duration", "20"), "recording.md"),
     Bench("faults", _script("faults"), ("--quick",), "faults.md"),
+    Bench("scale", _script("scale"), ("--quick",), "scale.md"),
 )
 
 

@@ -1,7 +1,10 @@
-"""An in-process bus for unit tests: same interface and delivery semantics as `ZenohBus`.
+"""An in-process bus: same interface and delivery semantics as `ZenohBus`.
 
 Delivery is deferred with `call_soon`, as samples from Zenoh arrive on a later loop turn;
-several `MemoryBus` objects on one `MemoryHub` behave like processes on one router.
+several `MemoryBus` objects on one `MemoryHub` behave like processes on one router. It
+serves the unit tests and `swarm sim --engine inproc`. A bus's `downsample` rules thin what
+it receives as `BusProfile.downsample` does Zenoh's ingress: a sample of a matching key
+within 1/freq (loop time) of the last one let through is dropped.
 """
 
 from __future__ import annotations
@@ -10,6 +13,8 @@ import asyncio
 from dataclasses import dataclass, field
 
 from swarm.bus._base import Handler, LivelinessHandler, key_matches
+
+ROUTES_MAX = 4096
 
 
 @dataclass
@@ -20,11 +25,31 @@ class _Sub:
     latest: bool = False
     open: bool = True
     pending: dict[str, bytes] = field(default_factory=dict)  # latest: undelivered, by key
+    downsample: tuple[tuple[str, float], ...] = ()  # (keyexpr, min period s) of its bus
+    passed: dict[tuple[str, str], float] = field(default_factory=dict)  # (rule, key) -> at
+    rules: dict[str, tuple[tuple[str, float], ...]] = field(default_factory=dict)  # by key
+
+    def thinned(self, key: str, now: float) -> bool:
+        """Whether a downsampling rule of the bus drops this sample."""
+        rules = self.rules.get(key)
+        if rules is None:
+            if len(self.rules) >= ROUTES_MAX:  # keys made up by a test: stay bounded
+                self.rules.clear()
+                self.passed.clear()
+            rules = tuple((k, period) for k, period in self.downsample if key_matches(k, key))
+            self.rules[key] = rules
+        for keyexpr, period in rules:
+            last = self.passed.get((keyexpr, key))
+            if last is not None and now - last < period:
+                return True
+            self.passed[(keyexpr, key)] = now
+        return False
 
     def close(self) -> None:
         self.open = False
         if self in self.hub.subs:
             self.hub.subs.remove(self)
+            self.hub.routes.clear()
 
 
 @dataclass
@@ -62,12 +87,29 @@ class MemoryHub:
     tokens: list[_Token] = field(default_factory=list)
     published: int = 0
     attachments: dict[str, bytes] = field(default_factory=dict)
+    # key -> the subscriptions it matches, in subscription order; cleared when they change.
+    # Matching a key against every key expression on every put made the in-process engine's
+    # bus cost O(subscriptions) per message: a third of a 16-robot run's time.
+    routes: dict[str, tuple[_Sub, ...]] = field(default_factory=dict)
+
+    def add(self, sub: _Sub) -> None:
+        self.subs.append(sub)
+        self.routes.clear()
+
+    def matching(self, key: str) -> tuple[_Sub, ...]:
+        found = self.routes.get(key)
+        if found is None:
+            if len(self.routes) >= ROUTES_MAX:  # keys made up by a test: stay bounded
+                self.routes.clear()
+            found = tuple(s for s in self.subs if key_matches(s.keyexpr, key))
+            self.routes[key] = found
+        return found
 
     def deliver(self, key: str, payload: bytes) -> None:
         self.published += 1
         loop = asyncio.get_running_loop()
-        for sub in list(self.subs):
-            if not key_matches(sub.keyexpr, key):
+        for sub in self.matching(key):
+            if sub.downsample and sub.thinned(key, loop.time()):
                 continue
             if sub.latest:
                 queued = key in sub.pending
@@ -103,9 +145,15 @@ def _notify_if_open(sub: _LiveSub, key: str, alive: bool) -> None:
 class MemoryBus:
     """A bus whose messages stay in this process; share a hub to connect several."""
 
-    def __init__(self, hub: MemoryHub | None = None) -> None:
+    def __init__(
+        self, hub: MemoryHub | None = None, downsample: tuple[tuple[str, float], ...] = ()
+    ) -> None:
         self.hub = hub if hub is not None else MemoryHub()
         self._own: list[_Sub | _LiveSub | _Token] = []
+        for keyexpr, hz in downsample:
+            if not hz > 0:
+                raise ValueError(f"downsample {keyexpr}: frequency must be > 0, got {hz}")
+        self._downsample = tuple((k, 1.0 / hz) for k, hz in downsample)
 
     def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         self.hub.deliver(key, payload)
@@ -113,8 +161,8 @@ class MemoryBus:
             self.hub.attachments[key] = attachment
 
     def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> _Sub:
-        sub = _Sub(keyexpr, handler, self.hub, latest)
-        self.hub.subs.append(sub)
+        sub = _Sub(keyexpr, handler, self.hub, latest, downsample=self._downsample)
+        self.hub.add(sub)
         self._own.append(sub)
         return sub
 
