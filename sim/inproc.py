@@ -181,8 +181,10 @@ class InprocRun(_Run):
     def _describe(self) -> dict[str, Any]:
         mode = _mode_of(self.opts.leader_args)
         robots = [r["name"] for r in self.data.get("robots", [])]
+        cfg = parse_config(self.data, str(self.cfg_path))
         try:
-            self._plan_obj = resolve(self.opts.formation, robots, mode)
+            # The swarm file's map and safety filter, as `swarm leader` plans with them.
+            self._plan_obj = resolve(self.opts.formation, robots, mode, cfg.arena, cfg.safety)
         except FormationError as exc:
             raise SimError(f"formation {self.opts.formation!r}: {exc}") from None
         return describe(self._plan_obj)

@@ -14,7 +14,6 @@ than about the formation.
 
 from __future__ import annotations
 
-import asyncio
 import csv
 import json
 import math
@@ -27,7 +26,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from sim.orchestrator import SimOptions, run_sim
+from sim.orchestrator import SimOptions
 
 # What the issue asks of a formation through a doorway, outside the passage.
 MAX_FULL_SIZE_ERROR_M = 0.03
@@ -115,18 +114,21 @@ def run_formation(run: FormationRun, folder: Path, out: Path, figures: Path) -> 
             raise ValueError(f"{run.name}: {what}: no file {path}")
     run_dir = out / "navigation-runs" / run.name
     run_dir.mkdir(parents=True, exist_ok=True)
-    metrics = asyncio.run(
-        run_sim(
-            SimOptions(
-                formation=str(formation),
-                config=config,
-                duration_s=run.duration_s,
-                seed=run.seed,
-                out=run_dir,
-                live=False,
-            )
-        )
+    opts = SimOptions(
+        formation=str(formation),
+        config=config,
+        duration_s=run.duration_s,
+        seed=run.seed,
+        out=run_dir,
+        live=False,
+        engine="inproc",
     )
+    # The in-process engine: the same agents, leader and world on a simulated clock, so the
+    # figures do not depend on how busy the machine is (a starved world stalls a process
+    # run for seconds and its robots lose their slots for it).
+    from sim.inproc import run_inproc
+
+    metrics = run_inproc(opts)
     return outcome_of(run, run_dir, metrics, figures)
 
 
@@ -196,8 +198,9 @@ def formation_table(outcomes: list[FormationOutcome]) -> list[str]:
     lines = [
         "## Formations through a doorway",
         "",
-        "Each runs in the simulated swarm (router, world, leader, one agent per robot, over",
-        "Zenoh on 127.0.0.1); the leader plans the frame's path through the swarm file's map",
+        "Each runs in the simulated swarm's in-process engine (`swarm sim --engine inproc`:",
+        "the same world, leader and agents on a simulated clock, so no figure depends on the",
+        "machine's load); the leader plans the frame's path through the swarm file's map",
         "and shrinks the formation through the passage (leader/navigate.py). `scale` is the",
         "smallest, read from the targets' spread against the start's; the errors are the",
         "largest of any robot after the steady start, at full size (outside the passage; the",
