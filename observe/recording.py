@@ -9,7 +9,6 @@ told again.
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +30,7 @@ from observe.channels import (
     peek_kind,
     raw_schema,
 )
+from swarm.ticker import wall_time_ns
 
 CONFIG_ATTACHMENT = "swarm.toml"
 
@@ -72,7 +72,7 @@ class ChannelLog:
         """One bus sample: raw as received, then whatever it decodes to."""
         if self.closed:
             return
-        log_ns = time.time_ns() if log_ns is None else log_ns
+        log_ns = wall_time_ns() if log_ns is None else log_ns
         channel = self._channels.get((RAW, key))
         if channel is None:
             channel = self._channel(RAW, key, RAW_ENCODING, raw_schema(peek_kind(payload)))
@@ -84,7 +84,7 @@ class ChannelLog:
     def add_liveliness(self, key: str, alive: bool, log_ns: int | None = None) -> None:
         if self.closed:
             return
-        log_ns = time.time_ns() if log_ns is None else log_ns
+        log_ns = wall_time_ns() if log_ns is None else log_ns
         channel = self._channel(LIVELINESS, key, "json", liveliness_schema())
         self._log(channel, key, json.dumps({"alive": alive}).encode(), log_ns)
 
@@ -113,7 +113,7 @@ class McapRecording(ChannelLog):
         self.path = path
         self._writer = foxglove.open_mcap(path, allow_overwrite=True, context=self.context)
         if config_text is not None:
-            now = time.time_ns()
+            now = wall_time_ns()
             self._writer.attach(
                 log_time=now,
                 create_time=now,

@@ -117,6 +117,9 @@ def sim(
         str, typer.Option(help="--mocap natnet: the bitstream version the world streams.")
     ] = "3.0",
     live: Annotated[bool, typer.Option(help="Print a live status line.")] = True,
+    mcap: Annotated[
+        bool, typer.Option(help="Record every message of the run into run.mcap.")
+    ] = True,
     allow_close_targets: Annotated[
         bool,
         typer.Option(help="Run a plan whose targets come closer than two robots may stand."),
@@ -181,6 +184,7 @@ def sim(
         mocap=mocap,
         natnet_version=natnet_version,
         live=live,
+        mcap=mcap,
         pose_faults=pose_faults,
         kills=kills,
         partitions=partitions,

@@ -9,7 +9,7 @@ instead of waiting, so a run goes as fast as the CPU allows, and its result does
 on the machine's speed or load: the same seed gives the same metrics.json (but for
 `sim.metrics.WALL_CLOCK_FIELDS`).
 
-What the process engine has that this one does not: the router, the recording to MCAP,
+What the process engine has that this one does not: the router,
 NatNet over UDP, emulated OpenCRs, `--kill` and `--freeze` (they act on processes). The
 driver watchdog (`tb3_driver.Watchdog`) runs on the machine's monotonic clock, not the loop's,
 so here each agent drives its `SimDriver` directly; the world's own command timeout, on the
@@ -48,6 +48,8 @@ from tb3_driver.sim import SimDriver
 
 if TYPE_CHECKING:
     from _typeshed import FileDescriptorLike
+
+    from observe.recording import McapRecording
 
 # The simulated wall clock's origin (2024-01-01 UTC): fixed, so that every stamp, and every
 # difference of stamps in the metrics, is the same number in every run.
@@ -170,6 +172,8 @@ class InprocRun(_Run):
             raise SimError("the in-process engine runs on sim.inproc.SimulatedClockLoop")
         self._plan_obj: Plan | None = None
         self.members: list[_Member] = []
+        self._mcap: McapRecording | None = None
+        self._mcap_bus: MemoryBus | None = None
         super().__init__(opts, stop)
         for robot in self.cfg.robots:
             if robot.driver != "sim":
@@ -194,6 +198,15 @@ class InprocRun(_Run):
         self.bus = MemoryBus(hub)
         self.recorder.attach(self.bus)
         cfg = parse_config(self.data, str(self.cfg_path))
+        if self.opts.mcap:
+            # run.mcap as `swarm record` writes it, on the same bus: nothing can be lost on
+            # the way, and its log times are the simulated clock's.
+            from observe.record import start_recording
+
+            self._mcap_bus = MemoryBus(hub)
+            self._mcap = start_recording(
+                self._mcap_bus, cfg, self.out / "run.mcap", self.cfg_path.read_text()
+            )
         starts = {
             r: (float(p[0]), float(p[1]), float(p[2]))
             for r, p in _read_starts(self.starts_path).items()
@@ -264,6 +277,10 @@ class InprocRun(_Run):
                     errors.append(exc)
         if self.bus is not None:
             await self.bus.close()
+        if self._mcap is not None:
+            assert self._mcap_bus is not None
+            await self._mcap_bus.close()
+            self._mcap.close()
         if self.opts.live:
             print(flush=True)
         if errors and not isinstance(errors[0], SimError):

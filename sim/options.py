@@ -29,6 +29,7 @@ class SimOptions:
     live: bool = True
     allow_close_targets: bool = False
     figures: bool = True
+    mcap: bool = True  # run.mcap: every message of the run (observe/, `swarm record`)
     pose_faults: PoseFaultSpec | None = None
     kills: list[tuple[str, float]] = field(default_factory=list)
     partitions: list[tuple[str, float, float]] = field(default_factory=list)

@@ -180,7 +180,8 @@ class _Run:
             raise SimError(f"router exited:\n{router.tail()}")
         # Other commands (`swarm goto`, `swarm doctor`) join the run with --bus this.
         print(f"sim: bus {self.bus_spec}", flush=True)
-        await self._start_recording()
+        if self.opts.mcap:
+            await self._start_recording()
         self.bus = await open_bus(BusProfile.local(self.port))
         self.recorder.attach(self.bus)
         if self.opts.driver == SERIAL_EMULATED:

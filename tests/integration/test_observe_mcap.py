@@ -1,7 +1,9 @@
 """run.mcap from `swarm sim`: complete, self-describing, plotted like the sim, replayed exactly.
 
-CI size: 4 robots for 20 s. The acceptance size (8 robots, 60 s, 120 Hz mocap) is
-bench/bench_recording.py, with its results in bench/results/recording.md.
+CI size: 4 robots for 20 s in processes; the acceptance size (8 robots, 60 s, 120 Hz mocap)
+in the in-process engine, where the recorder cannot be starved and so must miss nothing. In
+processes at that size: bench/bench_recording.py, with its results in
+bench/results/recording.md.
 
 Whether every published sample reaches the recorder is not asserted here: the swarm's own
 traffic is published drop-on-congestion (a stale pose must not queue), so on a starved
@@ -186,3 +188,37 @@ def test_sim_recording_is_complete_plots_alike_and_replays(tmp_path: Path) -> No
         router.wait(10)
     lost = {k: published - got for k, (got, published) in gaps.items()}
     print(f"recorded {rows} of the sim's {sim_rows} truth rows; samples lost per key: {lost}")
+
+
+def test_an_in_process_recording_of_eight_robots_is_complete_and_plots_alike(
+    tmp_path: Path,
+) -> None:
+    # The acceptance size: 8 robots, 60 s, 120 Hz mocap. In the in-process engine the
+    # recorder is on the same bus as everything else and cannot be starved of CPU, so every
+    # numbered message published must be in the file, and `swarm plot` must give the sim's
+    # own errors.
+    out = tmp_path / "run"
+    m = run_sim(out, "--engine", "inproc", "--robots", "8", "--duration", "60")
+    recording = out / "run.mcap"
+    with recording.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    for channel in summary.channels.values():
+        assert summary.schemas[channel.schema_id].data, channel.topic
+    raw_topics = {c.topic for c in summary.channels.values() if c.metadata[ROLE_KEY] == RAW}
+    assert {f"swarm/default/pose/tb3_{i}" for i in range(1, 9)} <= raw_topics
+    assert numbered_gaps(recording) == {}
+    poses = sum(
+        1 for e in iter_raw(recording) if e.payload is not None and e.key.endswith("/poses/world")
+    )
+    assert poses >= 0.99 * 120 * m["sim_time_s"]  # every mocap frame of the run
+    res = subprocess.run(
+        [sys.executable, "-m", "swarm", "plot", str(recording), "--out", str(tmp_path / "p")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr
+    rows, worst = matched_errors(out / "trace.csv", tmp_path / "p" / "plot-trace.csv")
+    assert rows >= 1000 and worst < 0.001, (rows, worst)

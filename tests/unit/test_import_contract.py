@@ -55,7 +55,8 @@ MAY_IMPORT: dict[str, tuple[str, ...]] = {
 # the agent, the leader and the sim driver in the sim's own process, and is imported only
 # when `swarm sim --engine inproc` asks for it; every other sim module still may not.
 MODULE_MAY_IMPORT: dict[str, tuple[str, ...]] = {
-    "sim.inproc": ("agent", "leader", "tb3_driver.sim"),
+    # the in-process engine runs the same agent, leader and recorder as the processes do
+    "sim.inproc": ("agent", "leader", "tb3_driver.sim", "observe.record"),
 }
 
 # Pure modules (with their submodules): no zenoh, no asyncio, even through what they import.
