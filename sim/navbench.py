@@ -47,6 +47,7 @@ from sim.navformations import (
 from sim.obstacles import Bumpers
 from swarm.config import TrajectoryGains
 from swarm.geometry import BURGER, FloatArray, unicycle_step
+from swarm.progress import Progress
 
 TARGET_MS = 50.0
 RESULT_NAME = "navigation.md"
@@ -569,7 +570,10 @@ def run_bench(bench: Bench, only: Sequence[str] | None = None) -> tuple[Path, Re
             order.append(sc)  # run alone, without the comparison
     outcomes: dict[str, Outcome] = {}
     paths: dict[str, FloatArray] = {}
-    for sc in order:
+    sims = runs if (bench.formations or only is not None) and not bench.reuse else []
+    progress = Progress("bench navigation", len(order) + len(sims), unit="scenarios")
+    for done, sc in enumerate(order):
+        progress.update(done)
         if sc.planner == "astar":
             outcomes[sc.name] = run_astar(sc, bench)
         elif sc.planner == "quintic":
@@ -584,7 +588,9 @@ def run_bench(bench: Bench, only: Sequence[str] | None = None) -> tuple[Path, Re
             if bench.reuse:
                 formations.append(load_run_folder(run, bench.out, bench.figures))
             else:
+                progress.update(len(order) + len(formations))
                 formations.append(run_formation(run, bench.scenarios, bench.out, bench.figures))
+    progress.close()
     bench.out.mkdir(parents=True, exist_ok=True)
     result = bench.out / RESULT_NAME
     result.write_text(report(ordered, load_avg, formations))

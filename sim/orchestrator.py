@@ -312,6 +312,7 @@ class _Run:
         schedule = fault_schedule(opts)
         killed: set[str] = set()
         next_usage = 0.0
+        began = time.monotonic()  # the machine's time: the in-process engine runs faster
         while wall_time() < self.t_end and not self.stop_event.is_set():
             await asyncio.sleep(0.02)
             t = wall_time() - t0
@@ -333,7 +334,8 @@ class _Run:
                 self._read_usage()
             if opts.live and time.monotonic() >= next_line:
                 next_line = time.monotonic() + (0.5 if sys.stdout.isatty() else 5.0)
-                _print_live(live_line(recorder, wall_time() - t0, self.duration))
+                elapsed = time.monotonic() - began
+                _print_live(live_line(recorder, wall_time() - t0, self.duration, elapsed))
         self.interrupted = self.stop_event.is_set()
         self.t_end = min(self.t_end, wall_time())
         recorder.recording = False

@@ -80,8 +80,9 @@ def _round(x: float | None) -> float | None:
     return None if x is None else round(x, 4)
 
 
-def live_line(rec: Recorder, t: float, duration: float) -> str:
-    """One line of the run's progress: each robot's error now, the loop rates and misses."""
+def live_line(rec: Recorder, t: float, duration: float, wall_s: float | None = None) -> str:
+    """One line of the run's progress: each robot's error now, the loop rates and misses,
+    and, given the wall time the run has taken so far, an estimate of the time left."""
     errors = rec.live_errors()
     rates = [
         1e3 / f["period_p50_ms"]
@@ -91,7 +92,10 @@ def live_line(rec: Recorder, t: float, duration: float) -> str:
     err = " ".join(f"{r}={e:.3f}" for r, e in errors.items())
     rate = f"{min(rates):.1f}-{max(rates):.1f} Hz" if rates else "-"
     misses = sum(int(f.get("deadline_misses", 0)) for r in rec.robots if (f := rec.status.get(r)))
-    return f"t={t:5.1f}/{duration:.0f}s  error[m] {err}  loop {rate}, {misses} deadline misses"
+    line = f"t={t:5.1f}/{duration:.0f}s  error[m] {err}  loop {rate}, {misses} deadline misses"
+    if wall_s is not None and t > 0:
+        line += f"  ~{wall_s * max(duration - t, 0.0) / t:.0f} s left"
+    return line
 
 
 MIN_TRACE_COVERAGE = 0.95

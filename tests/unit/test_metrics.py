@@ -374,3 +374,15 @@ def test_coverage_below_the_bound_is_a_reason_to_refuse_the_figures() -> None:
 def test_only_the_wall_clock_fields_are_left_out_of_the_comparison() -> None:
     m = {"summary": {"rms_error_m": 0.1}, "engine": "inproc", "wall_s": 3.2, "processes": {}}
     assert deterministic_part(m) == {"summary": {"rms_error_m": 0.1}, "engine": "inproc"}
+
+
+def test_the_live_line_estimates_the_time_left_from_the_wall_time_so_far() -> None:
+    from sim.recorder import Recorder
+    from sim.report import live_line
+    from swarm.protocol import Keys
+
+    rec = Recorder(Keys("default"), ["tb3_1"])
+    # A quarter of a 60 s run took 5 s of wall time (an engine four times faster than real
+    # time): 45 simulated seconds are left, about 15 s of wall time.
+    assert live_line(rec, 15.0, 60.0, 5.0).endswith("~15 s left")
+    assert "left" not in live_line(rec, 15.0, 60.0)
