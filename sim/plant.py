@@ -7,6 +7,7 @@ the way a real robot would punish it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -48,13 +49,26 @@ class Plants:
             self.poses[i] = unicycle_step(float(x), float(y), float(theta), v, w, dt)
 
 
+START_HALF_WIDTH_M = 1.2
+# Random placement one by one jams when discs cover about 55 % of the square; at 35 % every
+# robot still finds a place within a few tries.
+START_COVERAGE = 0.35
+
+
 def random_starts(
     names: Sequence[str],
     seed: int,
-    half_width_m: float = 1.2,
+    half_width_m: float | None = None,
     min_separation_m: float = 0.4,
 ) -> dict[str, tuple[float, float, float]]:
-    """Uniform random poses in a square, pairwise at least `min_separation_m` apart."""
+    """Uniform random poses in a square, pairwise at least `min_separation_m` apart.
+
+    The square is 2.4 m wide, or wider when that many robots would crowd it (32 robots at
+    0.4 m need about 3.4 m).
+    """
+    if half_width_m is None:
+        discs = len(names) * math.pi * (min_separation_m / 2.0) ** 2
+        half_width_m = max(START_HALF_WIDTH_M, math.sqrt(discs / START_COVERAGE) / 2.0)
     rng = np.random.default_rng(seed)
     placed: list[FloatArray] = []
     out: dict[str, tuple[float, float, float]] = {}

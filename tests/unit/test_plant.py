@@ -94,6 +94,14 @@ def test_random_starts_are_separated_inside_the_square_and_seeded(n: int, seed: 
         assert math.hypot(a[0] - b[0], a[1] - b[1]) >= 0.4
 
 
+@pytest.mark.parametrize("n", [32, 100])
+def test_a_large_swarm_gets_a_square_wide_enough_for_it(n: int) -> None:
+    starts = random_starts([f"tb3_{i}" for i in range(n)], 1)
+    points = np.array([p[:2] for p in starts.values()])
+    gaps = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))
+    assert gaps[np.triu_indices(n, 1)].min() >= 0.4
+
+
 def test_random_starts_differ_by_seed() -> None:
     names = ["a", "b", "c"]
     assert random_starts(names, 1) != random_starts(names, 2)
