@@ -60,6 +60,7 @@ BENCHES = (
         "navigation.md, navigation/",
     ),
     Bench("recording", _script("recording"), ("--duration", "20"), "recording.md"),
+    Bench("view", _script("view"), ("--robots", "8", "--seconds", "5"), "view.md"),
     Bench("faults", _script("faults"), ("--quick",), "faults.md"),
     Bench("scale", _script("scale"), ("--quick",), "scale.md"),
 )
