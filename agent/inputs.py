@@ -97,6 +97,7 @@ class AgentInputs:
     formation_epoch: int
     goal: GoalFollower
     _robot_set: frozenset[str] | None = None
+    _robot_names: tuple[str, ...] | None = None
     _informed_for: frozenset[str] | None = None  # the robots gone when `informed` was decided
 
     @property
@@ -272,7 +273,9 @@ class AgentInputs:
         self._update_informed()
 
     def _update_informed(self) -> None:
-        names = self.cfg.robot_names
+        if self._robot_names is None:  # the config's property builds a new list every call
+            self._robot_names = tuple(self.cfg.robot_names)
+        names = self._robot_names
         gone = set(self.departed)
         assert self._started_at is not None
         if self._now() - self._started_at > MEMBERSHIP_GRACE_S:

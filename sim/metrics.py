@@ -10,7 +10,6 @@ rate is zero). Pure numpy: no I/O.
 from __future__ import annotations
 
 import bisect
-import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -133,10 +132,13 @@ def min_separation(poses: FloatArray) -> tuple[float, int]:
     n = poses.shape[1]
     smallest = math.inf
     collisions = 0
-    for i, j in itertools.combinations(range(n), 2):
-        d = np.linalg.norm(poses[:, i, :2] - poses[:, j, :2], axis=1)
-        smallest = min(smallest, float(d.min()))
-        collisions += int(bool((d < COLLISION_DISTANCE_M).any()))
+    # Robot i against every j > i at once: N steps of numpy instead of N (N - 1) / 2 of
+    # Python (a 1000-robot run's metrics took minutes), the same distances bit for bit.
+    for i in range(n - 1):
+        d = np.linalg.norm(poses[:, i + 1 :, :2] - poses[:, i : i + 1, :2], axis=2)
+        if d.size:
+            smallest = min(smallest, float(d.min()))
+            collisions += int((d < COLLISION_DISTANCE_M).any(axis=0).sum())
     return (smallest if n > 1 else math.nan), collisions
 
 

@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 
 from swarm.bus._base import Handler, LivelinessHandler, key_matches
 
-ROUTES_MAX = 4096
+ROUTES_MAX = 65536  # distinct keys remembered; a 1000-robot swarm uses about 8000
 
 
-@dataclass
+@dataclass(eq=False)  # one subscription is itself only: found by identity, not by fields
 class _Sub:
     keyexpr: str
     handler: Handler
@@ -45,11 +45,11 @@ class _Sub:
             self.passed[(keyexpr, key)] = now
         return False
 
+    order: int = 0  # when it subscribed: delivery follows subscription order
+
     def close(self) -> None:
         self.open = False
-        if self in self.hub.subs:
-            self.hub.subs.remove(self)
-            self.hub.routes.clear()
+        self.hub.remove(self)
 
 
 @dataclass
@@ -87,22 +87,54 @@ class MemoryHub:
     tokens: list[_Token] = field(default_factory=list)
     published: int = 0
     attachments: dict[str, bytes] = field(default_factory=dict)
-    # key -> the subscriptions it matches, in subscription order; cleared when they change.
-    # Matching a key against every key expression on every put made the in-process engine's
-    # bus cost O(subscriptions) per message: a third of a 16-robot run's time.
+    # key -> the subscriptions it matches, in subscription order. Matching a key against
+    # every key expression on every put made the in-process engine's bus cost
+    # O(subscriptions) per message (a third of a 16-robot run's time), and rebuilding that
+    # for every key whenever anyone subscribed, O(swarm^2) at a 1000-robot start-up: the
+    # subscriptions are indexed by key expression, a wildcard one matched once per key.
     routes: dict[str, tuple[_Sub, ...]] = field(default_factory=dict)
+    exact: dict[str, list[_Sub]] = field(default_factory=dict)
+    patterns: dict[str, list[_Sub]] = field(default_factory=dict)  # with a wildcard
+    added: int = 0
 
     def add(self, sub: _Sub) -> None:
+        self.added += 1
+        sub.order = self.added
         self.subs.append(sub)
-        self.routes.clear()
+        wild = "*" in sub.keyexpr
+        (self.patterns if wild else self.exact).setdefault(sub.keyexpr, []).append(sub)
+        self._changed(sub.keyexpr, wild)
+
+    def remove(self, sub: _Sub) -> None:
+        if sub not in self.subs:
+            return
+        self.subs.remove(sub)
+        wild = "*" in sub.keyexpr
+        index = self.patterns if wild else self.exact
+        same = index.get(sub.keyexpr, [])
+        if sub in same:
+            same.remove(sub)
+        if not same:
+            index.pop(sub.keyexpr, None)
+        self._changed(sub.keyexpr, wild)
+
+    def _changed(self, keyexpr: str, wild: bool) -> None:
+        if wild:
+            self.routes.clear()  # may concern any key
+        else:
+            self.routes.pop(keyexpr, None)
 
     def matching(self, key: str) -> tuple[_Sub, ...]:
         found = self.routes.get(key)
         if found is None:
             if len(self.routes) >= ROUTES_MAX:  # keys made up by a test: stay bounded
                 self.routes.clear()
-            found = tuple(s for s in self.subs if key_matches(s.keyexpr, key))
-            self.routes[key] = found
+            subs = list(self.exact.get(key, ()))
+            for keyexpr, same in self.patterns.items():
+                if key_matches(keyexpr, key):
+                    subs += same
+            subs.sort(key=lambda s: s.order)
+            found = self.routes[key] = tuple(subs)
         return found
 
     def deliver(self, key: str, payload: bytes) -> None:
