@@ -269,11 +269,20 @@ FINDINGS = [
     "which the in-memory bus now honours as Zenoh does) divides it; only frames cut by area "
     "(a key per tile of the arena, each agent subscribed to the tiles within its sensing "
     "range) would make it O(robots nearby): a protocol change, left to the issue's item 2.",
+    "- **A 1000-robot start-up was quadratic twice more**: the bus rebuilt every key's "
+    "route whenever anyone subscribed (222 of 741 s of the first profiled 1000-robot run, "
+    "which reached 1.1 simulated s), and each of the N^2 liveliness arrivals built the "
+    "config's list of N robot names (71 s). The bus now indexes subscriptions by key "
+    "expression, the agent keeps the names; the second run reached 2.5 simulated s in the "
+    "same budget. The metrics' minimum separation goes robot by robot in numpy (same "
+    "figures).",
     "- Also O(N) per frame, once: the world publishes N per-robot `pose/<robot>` messages "
     "beside the frame and draws each robot's noise apart; the recorder decodes the 100 Hz "
-    "ground truth (2 N vectors). And O(N^2) once per run: the minimum separation over all "
-    "pairs, in the plan check (`leader.feasibility.peaks_of`) and in the metrics "
-    "(`sim.metrics.min_separation`), Python loops over N (N - 1) / 2 pairs.",
+    "ground truth (2 N vectors). And O(N^2 T) once per run: the plan check's minimum "
+    "separation over all pairs of targets at every sample (`leader.feasibility.peaks_of`, "
+    "161 s of the 1000-robot profile: vectorising it robot by robot did not make it faster; "
+    "it needs a spatial index, and belongs to the issue's item 3), and the figures (68 s "
+    "for 1000 paths).",
     "- **What does not grow with the swarm, and is too slow for the goals anyway: an "
     "agent's own work.** In the profiled 100-robot run the agents' ticks (estimate, "
     "consensus, tracking, the safety filter over the robots in range, publishing) were 43 % "
@@ -308,6 +317,14 @@ def write_report(out: Path, rows: list[str], profiles: list[tuple[Case, list[str
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- "
         "| --- | --- | --- | --- |",
         *rows,
+        "",
+        "Results against the goals: the simulated outcomes meet them (steady max a few "
+        "millimetres, no collision, the trace complete), the speed does not: 100 robots at "
+        "50 Hz run about 12 times slower than the 60 s goal, 1000 robots at 10 Hz (a "
+        "profiled run, which is slower still) about 25 times slower than the 10 minutes. "
+        "The CPU time of one case moves by tens of percent between runs on this shared "
+        "machine (grid-16: 87 and 149 CPU s for the same 60 simulated seconds an hour "
+        "apart); compare figures of one run of the script.",
         "",
     ]
     lines += FINDINGS

@@ -160,10 +160,9 @@ def peaks_of(kin: Kinematics, robots: list[str], limits: Limits) -> Peaks:
     i, j = np.unravel_index(int(np.argmax(use)), use.shape)
     pos = kin.position
     sep = math.inf
-    # Robot a against every b > a at once: N numpy steps, not N (N - 1) / 2 Python ones
-    # (2.5 minutes of a 1000-robot plan), the same distances.
-    for a in range(pos.shape[1] - 1):
-        sep = min(sep, float(np.min(np.linalg.norm(pos[:, a + 1 :] - pos[:, a : a + 1], axis=2))))
+    for a in range(pos.shape[1]):
+        for b in range(a + 1, pos.shape[1]):
+            sep = min(sep, float(np.min(np.linalg.norm(pos[:, a] - pos[:, b], axis=1))))
     return Peaks(
         wheel_mps=float(np.max(kin.wheel)),
         speed_mps=float(np.max(kin.speed)),

@@ -311,3 +311,26 @@ def test_downsampling_thins_what_a_bus_receives_of_matching_keys_only() -> None:
 def test_a_downsampling_rule_needs_a_positive_frequency() -> None:
     with pytest.raises(ValueError, match="frequency must be > 0"):
         MemoryBus(downsample=(("swarm/a/poses/*", 0.0),))
+
+
+def test_routes_follow_subscriptions_made_and_closed_after_a_key_was_routed() -> None:
+    async def main() -> None:
+        hub = MemoryHub()
+        bus = MemoryBus(hub)
+        got: list[str] = []
+        bus.subscribe("swarm/a/pose/tb3_1", lambda k, p: got.append("exact1"))
+        bus.put("swarm/a/pose/tb3_1", b"x")  # the key is routed (and remembered) here
+        wild = bus.subscribe("swarm/a/pose/*", lambda k, p: got.append("wild"))
+        bus.subscribe("swarm/a/pose/tb3_1", lambda k, p: got.append("exact2"))
+        await asyncio.sleep(0)
+        got.clear()
+        bus.put("swarm/a/pose/tb3_1", b"x")
+        await asyncio.sleep(0)
+        assert got == ["exact1", "wild", "exact2"]  # subscription order, whatever the kind
+        wild.close()
+        got.clear()
+        bus.put("swarm/a/pose/tb3_1", b"x")
+        await asyncio.sleep(0)
+        assert got == ["exact1", "exact2"]
+
+    asyncio.run(main())
