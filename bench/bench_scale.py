@@ -136,7 +136,7 @@ def run_case(
     argv = [sys.executable]
     if profile is not None:
         argv += ["-m", "cProfile", "-o", str(profile)]
-    argv += ["-m", "swarm", "sim", "--engine", "inproc", "--no-live"]
+    argv += ["-m", "swarm", "sim", "--engine", "inproc", "--no-live", "--no-mcap"]
     argv += ["--config", str(config), "--formation", str(formation), "--out", str(out)]
     argv += ["--duration", str(sim_s), "--steady-after", "10", "--allow-close-targets"]
     started = time.perf_counter()
