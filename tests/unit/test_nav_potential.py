@@ -47,6 +47,14 @@ def test_reaches_the_goal_past_one_round_obstacle(
     # Start and goal out of the repulsion's reach of the obstacle (it would push a goal
     # at its edge away); the walls are far from the interior.
     assume(bool(np.all(clear >= RADIUS + 0.45)))
+    # Start, obstacle and goal on one line (to a centimetre): there the attraction and the
+    # repulsion are collinear and balance at a saddle in front of the obstacle, where a
+    # gradient descent stays (the planner reports it as stuck). Off the line it slides past.
+    a, b, c = np.array(start), np.array(obstacle), np.array(goal)
+    line, to_obstacle = c - a, b - a
+    cross = line[0] * to_obstacle[1] - line[1] * to_obstacle[0]
+    offset = abs(float(cross)) / max(float(np.hypot(*line)), 1e-9)
+    assume(offset > 0.01)
     result = potential.plan(m, start, goal, RADIUS)
     assert result.arrived, result.reason
     assert np.hypot(*(result.path[-1] - goal)) <= PotentialParams().goal_tolerance_m
