@@ -72,7 +72,7 @@ def test_eight_robots_cross_without_collision(tmp_path: Path) -> None:
     scenario = Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "crossing8.toml"
     # In the in-process engine: the same agents, world and leader on a simulated clock. This
     # measures the crowd behaviour of the safety filter; eight agent processes and a world
-    # on two loaded cores measure the CPU budget instead (docs/scaling.md).
+    # on two loaded cores measure the CPU budget instead (bench/results/scale.md).
     m = run_sim(
         tmp_path / "run",
         "--engine",
