@@ -256,11 +256,27 @@ def test_robot_receives_commands_at_a_steady_rate_then_zero(
             driver.send(0.1, 0.5)
             await until(lambda: any(is_command(s, 0.1, 0.5) for s in robot.drain()), "the command")
             first = next(i for i, s in enumerate(robot.samples) if is_command(s, 0.1, 0.5))
-            # No further send(): the driver keeps the stream going on its own.
-            await until(
-                lambda: sum(is_command(s, 0.1, 0.5) for s in robot.drain()[first:]) >= 6,
-                "a steady stream",
-            )
+            # Sent every 0.2 s, within the command deadline (0.3 s) but four times slower
+            # than the driver's 20 Hz: the stream between sends is the driver's own.
+            sends = 1
+
+            async def keep_sending() -> None:
+                nonlocal sends
+                while True:
+                    await asyncio.sleep(0.2)
+                    driver.send(0.1, 0.5)
+                    sends += 1
+
+            sender = asyncio.create_task(keep_sending())
+            try:
+                await until(
+                    lambda: (
+                        sum(is_command(s, 0.1, 0.5) for s in robot.drain()[first:]) >= 2 * sends + 4
+                    ),
+                    "a steady stream",
+                )
+            finally:
+                sender.cancel()
             if stamped:
                 sample = robot.samples[first]
                 assert sample["frame_id"] == "base_link"
