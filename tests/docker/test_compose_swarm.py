@@ -37,7 +37,10 @@ INFORMED = "tb3_1"  # never killed: the ring loses a member, not its reference
 # circle-moving.toml), where every robot is moving; the killed one is the uninformed robot
 # furthest back, so no survivor has to drive through its body.
 MOVING = "/etc/swarm/sim/circle-moving.toml"
-KILL_AFTER_S = 8.0  # into the recording: the circle is on its way
+# Into the recording: the circle is well on its way. The move is a quintic that starts once
+# the robots hold their slots (a few seconds in), so at 8 s the robots crept at 0.02 m/s,
+# which the "moving when killed" check could not tell from standing; at 14 s it is 0.08 m/s.
+KILL_AFTER_S = 14.0
 TRUTH_PERIOD_S = 0.01  # trace.csv's rows: a command is seen at most this late
 STOP_WITHIN_S = 0.5
 KEEP_FORMATION_AFTER_S = 5.0  # the survivors' errors are judged from 5 s after the kill on
