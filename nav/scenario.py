@@ -57,12 +57,17 @@ class NavScenario(BaseModel):
         return ObstacleMap.from_arena(self.arena).with_circles(self.robots, BURGER.robot_radius_m)
 
 
+def field_errors(source: str, exc: ValidationError) -> ValueError:
+    """A validation failure as one line per field: where it is and why."""
+    lines = [
+        f"{source}: {'.'.join(str(p) for p in e['loc']) or '(top level)'}: {e['msg']}"
+        for e in exc.errors()
+    ]
+    return ValueError("\n".join(lines))
+
+
 def parse_scenario(data: dict[str, Any], source: str = "scenario") -> NavScenario:
     try:
         return NavScenario.model_validate(data)
     except ValidationError as exc:
-        lines = [
-            f"{source}: {'.'.join(str(p) for p in e['loc']) or '(top level)'}: {e['msg']}"
-            for e in exc.errors()
-        ]
-        raise ValueError("\n".join(lines)) from None
+        raise field_errors(source, exc) from None

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from nav.scenario import field_errors
 from sim.orchestrator import SimOptions
 
 # What the issue asks of a formation through a doorway, outside the passage.
@@ -53,11 +54,7 @@ def parse_formation_run(data: dict[str, Any], source: str) -> FormationRun:
     try:
         return FormationRun.model_validate(data)
     except ValidationError as exc:
-        lines = [
-            f"{source}: {'.'.join(str(p) for p in e['loc']) or '(top level)'}: {e['msg']}"
-            for e in exc.errors()
-        ]
-        raise ValueError("\n".join(lines)) from None
+        raise field_errors(source, exc) from None
 
 
 @dataclass(frozen=True)
