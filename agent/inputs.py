@@ -53,6 +53,17 @@ class Received:
     at: float  # loop time of receipt
 
 
+@dataclass(slots=True)
+class Sighting:
+    """Another robot's pose from a frame, with its loop time of receipt."""
+
+    x: float
+    y: float
+    yaw: float
+    frame: int
+    at: float
+
+
 @dataclass
 class Counters:
     rejected: int = 0
@@ -86,7 +97,7 @@ class AgentInputs:
     pose_filter: PoseFilter
     motion: MotionTracker
     pose: Received | None
-    others: dict[str, Received]
+    others: dict[str, Sighting]
     _frames_seen: dict[tuple[str, str], tuple[int, float]]
     _frame_at: float | None
     leader: Received | None
@@ -144,59 +155,76 @@ class AgentInputs:
         # Python step per robot per frame, O(swarm) for each, O(swarm^2) for a swarm.
         mine = msg.poses.get(self.robot)
         cut = None if mine is None or self.goal.state in FOLLOWING else self._frame_cut_m
+        now = self._frame_at
         for who, (x, y, yaw) in msg.poses.items():
             if who not in names:
                 self.counters.spoofed += 1
                 continue
-            if who == self.robot and msg.frame == 0:
-                continue  # unnumbered: not told apart from the per-robot copy, taken instead
-            if cut is not None and who != self.robot:
+            if who == self.robot:
+                if msg.frame == 0:
+                    continue  # unnumbered: not told apart from the per-robot copy, taken instead
+                # The frame was validated as a whole: its entries need no second validation.
+                pose = Pose.model_construct(
+                    robot=who, x=x, y=y, yaw=yaw, stamp=msg.stamp, frame=msg.frame, valid=True
+                )
+                self._take_pose(key, pose)
+                continue
+            if cut is not None:
                 assert mine is not None
                 if (x - mine[0]) ** 2 + (y - mine[1]) ** 2 > cut * cut:
                     if self.others.pop(who, None) is not None:
                         self.motion.forget(who)  # no ghost of it where it left the cut
                     continue
-            # The frame was validated as a whole: its entries need no second validation.
-            pose = Pose.model_construct(
-                robot=who, x=x, y=y, yaw=yaw, stamp=msg.stamp, frame=msg.frame, valid=True
-            )
-            self._take_pose(key, pose)
+            self._take_other(key, who, x, y, yaw, msg.frame, now)
+
+    def _replayed(self, key: str, who: str, frame: int, now: float) -> bool:
+        """Not newer than the last frame taken from this key, which is still fresh.
+
+        A source that restarted its numbering is followed once that is stale.
+        """
+        fresh_s = self.cfg.timeouts.pose_s
+        seen = self._frames_seen.get((key, who))
+        if seen is not None and frame <= seen[0] and now - seen[1] < fresh_s:
+            self.counters.stale += 1
+            return True
+        if len(self._frames_seen) > FRAMES_SEEN_MAX:  # spoofed source names: stay bounded
+            self._frames_seen = {k: v for k, v in self._frames_seen.items() if now - v[1] < fresh_s}
+        self._frames_seen[(key, who)] = (frame, now)
+        return False
+
+    def _take_other(
+        self, key: str, who: str, x: float, y: float, yaw: float, frame: int, now: float
+    ) -> None:
+        """Another robot, for the safety filter: kept cheap, the swarm's every frame comes here."""
+        absurd = self.envelope.check_pose(x, y)
+        if absurd is not None:
+            self.refusals.count(absurd)
+            return
+        if frame > 0 and self._replayed(key, who, frame, now):
+            return
+        old = self.others.get(who)
+        if old is not None and 0 < frame <= old.frame and now - old.at < self.cfg.timeouts.pose_s:
+            return  # this frame came first by another source's key: nothing new
+        self.others[who] = Sighting(x, y, yaw, frame, now)
+        self.motion.observe(who, x, y, yaw, now)
 
     def _take_pose(self, key: str, msg: Pose) -> None:
-        who = msg.robot
+        """Our own pose, from its key or a frame: it feeds the filter."""
         now = self._now()
         absurd = self.envelope.check_pose(msg.x, msg.y)
         if absurd is not None:
-            if who == self.robot:
-                self.refusals.refuse("pose", absurd, now)
-            else:
-                self.refusals.count(absurd)
+            self.refusals.refuse("pose", absurd, now)
             return
-        fresh_s = self.cfg.timeouts.pose_s
-        if msg.frame > 0:
-            # Not newer than the last one taken from this key, which is still fresh: a
-            # replay. A source that restarted its numbering is followed once that is stale.
-            seen = self._frames_seen.get((key, who))
-            if seen is not None and msg.frame <= seen[0] and now - seen[1] < fresh_s:
-                self.counters.stale += 1
-                return
-            if len(self._frames_seen) > FRAMES_SEEN_MAX:  # spoofed source names: stay bounded
-                self._frames_seen = {
-                    k: v for k, v in self._frames_seen.items() if now - v[1] < fresh_s
-                }
-            self._frames_seen[(key, who)] = (msg.frame, now)
-        old = self.pose if who == self.robot else self.others.get(who)
+        if msg.frame > 0 and self._replayed(key, msg.robot, msg.frame, now):
+            return
+        old = self.pose
         if (
             old is not None
             and isinstance(old.message, Pose)
             and 0 < msg.frame <= old.message.frame
-            and now - old.at < fresh_s
+            and now - old.at < self.cfg.timeouts.pose_s
         ):
             return  # this frame came first by the other key: nothing new
-        if who != self.robot:
-            self.others[who] = Received(msg, now)
-            self.motion.observe(who, msg.x, msg.y, msg.yaw, now)
-            return
         self.pose = Received(msg, now)
         self.refusals.accept("pose")
         # The pose was taken `latency` ago (source stamp, bounded: clocks may differ).

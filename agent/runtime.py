@@ -20,7 +20,7 @@ from agent.deadlock import DeadlockState, steer
 from agent.envelope import Envelope, Refusals, finite_command
 from agent.estimator import FilterConfig, PoseFilter
 from agent.formation import frame_for, target
-from agent.inputs import AgentInputs, Counters, Received
+from agent.inputs import AgentInputs, Counters, Received, Sighting
 from agent.navigate import GoalFollower
 from agent.safety import MotionTracker, Other, SafetyParams, check_params, safe_command
 from agent.tracking import MoveToPoseGains, TrackerState, TrackGains, limit, move_to_pose, track
@@ -32,7 +32,6 @@ from swarm.protocol import (
     AgentState,
     Keys,
     LeaderState,
-    Pose,
     Status,
     encode,
 )
@@ -41,6 +40,7 @@ from tb3_driver.base import Driver
 
 STATUS_PERIOD_S = 0.5
 LEADER_STOP_S = 2.0  # a silent leader's reference slows to rest over this long
+SAME_COMMAND = 1e-12  # m/s and rad/s: two commands this close are one (round-off)
 
 
 class AgentRuntime(AgentInputs):
@@ -66,7 +66,7 @@ class AgentRuntime(AgentInputs):
         problems = check_params(self.safety) if sf.enabled else []
         if problems:
             raise ValueError(f"agent {robot}: " + "; ".join(problems))
-        self.others: dict[str, Received] = {}
+        self.others: dict[str, Sighting] = {}
         self.motion = MotionTracker(sf.look_ahead_m, sf.velocity_window_s)
         self.min_distance = -1.0
         self.deadlock = DeadlockState()
@@ -160,14 +160,12 @@ class AgentRuntime(AgentInputs):
 
     def _others(self, now: float) -> list[Other]:
         out = []
-        for who, rec in list(self.others.items()):
-            age = now - rec.at
+        for who, m in list(self.others.items()):
+            age = now - m.at
             if age > self.cfg.safety.obstacle_memory_s:
                 del self.others[who]
                 self.motion.forget(who)
                 continue
-            m = rec.message
-            assert isinstance(m, Pose)
             # A live agent with a fresh pose avoids us too: it takes half of each barrier.
             cooperative = who in self.alive and age <= self.cfg.timeouts.pose_s
             velocity = None if cooperative else self.motion.velocity(who, now)
@@ -268,8 +266,7 @@ class AgentRuntime(AgentInputs):
             self._publish(now)
             return
         tgt = target(self.xi, self.xi_rate, self.xi_accel, self.offset)
-        seen = {w: r.message for w, r in self.others.items() if isinstance(r.message, Pose)}
-        around = {w: (m.x, m.y) for w, m in seen.items()}
+        around = {w: (m.x, m.y) for w, m in self.others.items()}
         formation = (self.formation_epoch, self.formation_version)
         tgt = self.goal.step(now, pose, around, formation, tgt.position) or tgt  # or the slot
         self.target = tgt.position
@@ -330,7 +327,17 @@ class AgentRuntime(AgentInputs):
             # filtered once more, so the limiter can never undo a barrier.
             others = self._others(now)
             first = safe_command(pose, saturate_wheels(v, w, self.limits), others, self.safety)
-            safe = safe_command(pose, accel_limited(first.v, first.w), others, self.safety)
+            limited = accel_limited(first.v, first.w)
+            if (
+                abs(limited[0] - first.v) < SAME_COMMAND
+                and abs(limited[1] - first.w) < SAME_COMMAND
+                and not first.relaxed
+            ):
+                # The filter's own command, within round-off, is admissible as it is:
+                # filtering it again would give it back unchanged.
+                safe = first
+            else:
+                safe = safe_command(pose, limited, others, self.safety)
             v, w = safe.v, safe.w
             self._constrained = bool(first.active or safe.active)
             self.min_distance = safe.min_distance_m if math.isfinite(safe.min_distance_m) else -1

@@ -49,11 +49,20 @@ SMOOTH_S = 0.25
 MIN_RATE = 1e-4
 MAX_ROUNDS = 15
 _STILL_MPS = 1e-4
+# A retimed plan longer than this is refused: checking it would take hours of samples (and
+# gigabytes at a large swarm), and no one waits that long for a formation.
+MAX_RETIMED_S = 3600.0
+# Up to this many robots the plan check measures every pair of targets at once.
+ALL_PAIRS_UP_TO = 64
 # The reference may use this share of the agent's own acceleration limits, so that a
 # tracker still has room to correct errors.
 ACCEL_SHARE = 0.5
 # The swarm file's models hold the defaults these derive from.
 _SHIPPED_LIMITS = LimitsSection()
+
+
+class TooSlow(ValueError):
+    """A motion that only fits the robots' limits slowed to longer than a plan may last."""
 
 
 @dataclass(frozen=True)
@@ -152,17 +161,40 @@ def _offsets_array(offsets: Mapping[str, tuple[float, float]]) -> FloatArray:
     return np.array(list(offsets.values()), dtype=np.float64).reshape(-1, 2)
 
 
+def min_separation(position: FloatArray, all_pairs_up_to: int = ALL_PAIRS_UP_TO) -> float:
+    """The smallest distance between two robots' targets at any sample; inf for one robot.
+
+    `position` is (samples, robots, 2). A small swarm takes every pair at once; a large one a
+    k-d tree per sample (each target's nearest other), O(N log N) instead of O(N^2) a sample.
+    """
+    n = position.shape[1]
+    if n < 2:
+        return math.inf
+    if n <= all_pairs_up_to:
+        i, j = np.triu_indices(n, 1)
+        # In chunks of samples: the (samples, pairs, 2) differences stay a few MB.
+        rows = max(1, 200_000 // len(i))
+        best = math.inf
+        for k in range(0, position.shape[0], rows):
+            d = position[k : k + rows, i] - position[k : k + rows, j]
+            best = min(best, float(np.sqrt(np.min(np.sum(d * d, axis=-1)))))
+        return best
+    from scipy.spatial import cKDTree  # the leader's retiming loads scipy already
+
+    best = math.inf
+    for sample in position:
+        dist, _ = cKDTree(sample).query(sample, k=2)
+        best = min(best, float(np.min(dist[:, 1])))
+    return best
+
+
 def peaks_of(kin: Kinematics, robots: list[str], limits: Limits) -> Peaks:
     use = np.maximum(
         np.maximum(kin.wheel / limits.max_wheel_mps, kin.accel / limits.max_accel_mps2),
         np.abs(kin.angular_accel) / limits.max_angular_accel_radps2,
     )
     i, j = np.unravel_index(int(np.argmax(use)), use.shape)
-    pos = kin.position
-    sep = math.inf
-    for a in range(pos.shape[1]):
-        for b in range(a + 1, pos.shape[1]):
-            sep = min(sep, float(np.min(np.linalg.norm(pos[:, a] - pos[:, b], axis=1))))
+    sep = min_separation(kin.position)
     return Peaks(
         wheel_mps=float(np.max(kin.wheel)),
         speed_mps=float(np.max(kin.speed)),
@@ -318,6 +350,13 @@ def retime(
         u = _smooth(_slope_passes(cap, slope, h), width)
         f = np.clip(np.sqrt(np.maximum(u, 0.0)), MIN_RATE, 1.0)
         sigma, duration = _warp(f, tau)
+        if duration > MAX_RETIMED_S:
+            raise TooSlow(
+                f"within the robots' limits this motion would take {duration:.0f} s "
+                f"(slowest x{float(np.min(f)):.2g} of its {nominal:.0f} s), more than the "
+                f"{MAX_RETIMED_S:.0f} s a plan may last: give it fewer robots, a smaller "
+                "scale or a longer duration"
+            )
         warp = TimeWarp(name, reference, sigma, duration)
         check = kinematics(warp, offsets, duration, limits)
         after = peaks_of(check, robots, limits)

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from leader import shapes
-from leader.feasibility import Limits, Peaks, kinematics, peaks, retime
+from leader.feasibility import Limits, Peaks, TooSlow, kinematics, peaks, retime
 from leader.formation_file._schema import (
     MODES,
     CircleTemplate,
@@ -436,7 +436,10 @@ def _continuous_timing(
             )
         return _Timing(continuous, after, spans, notes)
 
-    rt = retime(name, continuous, offsets, limits)
+    try:
+        rt = retime(name, continuous, offsets, limits)
+    except TooSlow as exc:
+        raise FormationError(f"{name}: {exc}") from None
     after = rt.after
     for seg, spec_seg, t0 in zip(cont_segs, spec.segment, continuous.starts, strict=True):
         d = seg.duration_s or 0.0

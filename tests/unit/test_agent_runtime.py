@@ -227,8 +227,7 @@ def test_a_pose_frame_gives_every_robot_and_our_own_pose_once() -> None:
             await wait_until(lambda: rt.pose is not None and "tb3_3" in rt.others)
             assert rt.pose is not None and isinstance(rt.pose.message, Pose)
             assert (rt.pose.message.x, rt.pose.message.frame) == (0.1, 7)
-            seen_other = rt.others["tb3_3"].message
-            assert isinstance(seen_other, Pose) and seen_other.yaw == 1.0
+            assert rt.others["tb3_3"].yaw == 1.0
             # The same frame again by the per-robot key is nothing new, and no fault.
             rt.on_pose(KEYS.pose("tb3_1"), pose_msg("tb3_1", 7, 9.0))
             assert rt.pose.message.x == 0.1 and rt.counters.stale == 0  # type: ignore[attr-defined]
@@ -291,8 +290,8 @@ def test_a_source_that_restarts_its_frame_numbers_is_followed_once_the_old_ones_
             while loop.time() <= restart_at:
                 await asyncio.sleep(0.02)
             rt.on_frame(KEYS.poses("mocap"), frame_msg(2, {"tb3_3": (0.6, 0.0, 0.0)}))
-            seen = rt.others["tb3_3"].message
-            assert isinstance(seen, Pose) and (seen.frame, seen.x) == (2, 0.6)
+            seen = rt.others["tb3_3"]
+            assert (seen.frame, seen.x) == (2, 0.6)
             assert rt.counters.stale == 1
 
     asyncio.run(main())

@@ -10,7 +10,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from leader.feasibility import Limits, kinematics, peaks, retime
+from leader.feasibility import (
+    MAX_RETIMED_S,
+    Limits,
+    TooSlow,
+    kinematics,
+    min_separation,
+    peaks,
+    retime,
+)
 from leader.motions import (
     Blend,
     Flower,
@@ -73,6 +81,14 @@ def test_a_feasible_motion_is_left_alone() -> None:
     assert rt.reference is seq
     assert rt.duration_s == rt.nominal_s == 34.0
     assert rt.retimed(10.0) == pytest.approx(10.0)
+
+
+def test_a_motion_that_fits_the_limits_only_after_hours_is_refused_with_the_time_it_needs() -> None:
+    # Half a turn in 10 s, 300 m from the centre: about 94 m/s, some 600 times the wheel limit.
+    start: Vec4 = (0.0, 0.0, 0.0, 1.0)
+    seq = wrap(Orbit(start, (0.0, 0.0), math.pi / 10, 0.0, 10.0), RampClock(10.0, 2.0), start)
+    with pytest.raises(TooSlow, match=f"more than the {MAX_RETIMED_S:.0f} s a plan may last"):
+        retime("far", seq, {"a": (300.0, 0.0)})
 
 
 def test_the_reports_flower_is_slowed_to_the_wheel_limit() -> None:
@@ -172,3 +188,27 @@ def test_endless_motion_cannot_be_retimed() -> None:
     seg = Segment("rotate", Orbit(start, (0.0, 0.0), 0.1), RampClock(math.inf, 1.0))
     with pytest.raises(ValueError, match="finite"):
         retime("x", Sequence("x", (seg,)), {"a": (1.0, 0.0)})
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    robots=st.integers(1, 12),
+    samples=st.integers(1, 6),
+    seed=st.integers(0, 2**32 - 1),
+    tree=st.booleans(),
+)
+def test_the_plan_checks_minimum_separation_is_the_closest_pair_at_any_sample(
+    robots: int, samples: int, seed: int, tree: bool
+) -> None:
+    pos = np.random.default_rng(seed).uniform(-2.0, 2.0, (samples, robots, 2))
+    brute = min(
+        (
+            math.dist(pos[t, a], pos[t, b])
+            for t in range(samples)
+            for a, b in itertools.combinations(range(robots), 2)
+        ),
+        default=math.inf,
+    )
+    # Both ways of measuring (every pair at once; a k-d tree per sample) give the same figure.
+    got = min_separation(pos, all_pairs_up_to=0 if tree else 64)
+    assert got == pytest.approx(brute, rel=1e-12, abs=1e-12)
