@@ -13,9 +13,14 @@ by its field, like the swarm file) into a `FormationFile`. `build_plan` then tur
   whole sequence against the robots' limits (`leader.feasibility`); `step` mode is the
   report's scheme: every `period_s` the frame jumps by one increment, rates zero, no
   retiming, and a move jumps at its start;
-- the graph (Erdős–Rényi p, seed, or explicit edges, by agent number) is checked to connect
-  every robot to an informed one; a seed that does not for this many robots is replaced by
-  the next one that does, with a note;
+- the graph (Erdős–Rényi p and seed, a ring lattice, the k nearest in the template, the
+  template's Delaunay triangulation, or explicit edges, by agent number) is checked to
+  connect every robot to an informed one; an Erdős–Rényi seed that does not for this many
+  robots is replaced by the next one that does, with a note. The generated graphs go to the
+  run as explicit edges, so the swarm file's `[graph]` needs no generators of its own;
+- from random starts without a `[gather]`, the leader gathers by the `[gather]` defaults:
+  the slots go to the robots nearest them and a moving formation waits for them
+  (`[gather] assign = false` keeps the file's order);
 - start poses: random (chosen by the sim), the targets at the start or the end of the run
   (yaw along each robot's path, or given), or explicit.
 
@@ -33,12 +38,14 @@ from leader.formation_file._plan import (
 from leader.formation_file._schema import (
     DEFAULT_FLOWER_SOFTNESS,
     DEFAULT_RAMP_S,
+    GRAPH_KINDS,
     MODES,
     CircleTemplate,
     FlowerSegment,
     FormationError,
     FormationFile,
     GatherSpec,
+    GraphKind,
     GraphSpec,
     Hold,
     LimitsSpec,
@@ -66,6 +73,7 @@ from leader.formation_file._schema import (
 __all__ = [
     "DEFAULT_FLOWER_SOFTNESS",
     "DEFAULT_RAMP_S",
+    "GRAPH_KINDS",
     "MIN_SAFE_SEPARATION_M",
     "MODES",
     "CircleTemplate",
@@ -73,6 +81,7 @@ __all__ = [
     "FormationError",
     "FormationFile",
     "GatherSpec",
+    "GraphKind",
     "GraphSpec",
     "Hold",
     "LimitsSpec",

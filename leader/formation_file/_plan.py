@@ -20,6 +20,7 @@ from leader.formation_file._schema import (
     FlowerSegment,
     FormationError,
     FormationFile,
+    GatherSpec,
     GraphSpec,
     Hold,
     LineTemplate,
@@ -31,6 +32,7 @@ from leader.formation_file._schema import (
     StartsSpec,
     TurningSegment,
 )
+from leader.gather import GatherRule
 from leader.motions import (
     Blend,
     Clock,
@@ -202,8 +204,34 @@ def _segments(
     return out, notes
 
 
+def _generated(g: GraphSpec, offsets: shapes.Offsets) -> tuple[list[tuple[int, int]], str]:
+    """The edges of a ring lattice, k-nearest or Delaunay graph, and a note on what they are.
+
+    k-nearest and Delaunay are taken on the template's offsets: the frame moves them by a
+    rotation, a scale and a translation, which keep both who is nearest and the triangulation,
+    so the graph is that of the formation wherever it goes.
+    """
+    n = len(offsets)
+    points = np.array(list(offsets.values()), dtype=np.float64).reshape(-1, 2)
+    if g.generator == "ring_lattice":
+        assert g.k is not None
+        if n < 2 * g.k + 1:
+            raise FormationError(
+                f"graph.k: {g.k} on each side of the ring needs at least {2 * g.k + 1} robots, "
+                f"got {n}"
+            )
+        return graphs.ring_lattice(n, g.k), f"ring lattice, k = {g.k} on each side"
+    if g.generator == "k_nearest":
+        assert g.k is not None
+        if n < g.k + 1:
+            word = "neighbour needs" if g.k == 1 else "neighbours need"
+            raise FormationError(f"graph.k: {g.k} {word} at least {g.k + 1} robots, got {n}")
+        return graphs.k_nearest(points, g.k), f"{g.k} nearest in the template"
+    return graphs.delaunay(points), "Delaunay triangulation of the template"
+
+
 def _resolve_graph(
-    g: GraphSpec, robots: Sequence[str], name: str
+    g: GraphSpec, robots: Sequence[str], offsets: shapes.Offsets, name: str
 ) -> tuple[dict[str, object], list[str]]:
     n = len(robots)
     informed_idx = list(range(n)) if g.informed == "all" else [i - 1 for i in g.informed]
@@ -216,7 +244,16 @@ def _resolve_graph(
         ok = graphs.reachable(graphs.adjacency(n, edges), sorted(set(informed_idx)))
         return [i for i in range(n) if i not in ok]
 
-    if g.edges is not None:
+    def explicit(edges: Sequence[tuple[int, int]], field: str) -> dict[str, object]:
+        lost = cut_off(edges)
+        if lost:
+            raise FormationError(
+                f"{field}: agents {[i + 1 for i in lost]} have no path to an informed agent"
+            )
+        return {"edges": [[robots[a], robots[b]] for a, b in edges], "informed": informed}
+
+    if g.generator == "edges":
+        assert g.edges is not None
         edges = [(a - 1, b - 1) for a, b in g.edges]
         for a, b in edges:
             if a >= n or b >= n:
@@ -225,12 +262,21 @@ def _resolve_graph(
                 )
             if a == b:
                 raise FormationError(f"graph.edges: self-loop on agent {a + 1}")
-        lost = cut_off(edges)
-        if lost:
-            raise FormationError(
-                f"graph: agents {[i + 1 for i in lost]} have no path to an informed agent"
-            )
-        return {"edges": [[robots[a], robots[b]] for a, b in edges], "informed": informed}, []
+        return explicit(edges, "graph"), []
+
+    if g.generator != "erdos_renyi":
+        edges, what = _generated(g, offsets)
+        # Generated graphs are connected by construction; the checks stay so that a
+        # generator's bug refuses the plan instead of leaving a robot without the reference.
+        where = f"graph (kind = {g.generator!r})"
+        adj = graphs.adjacency(n, edges)
+        if not graphs.is_connected(adj):
+            raise FormationError(f"{where}: the generated graph is not connected")
+        resolved = explicit(edges, where)
+        deg = graphs.degree(adj)
+        low, high = int(deg.min()), int(deg.max())
+        span = f"{low}" if low == high else f"{low} to {high}"
+        return resolved, [f"{name}: graph: {what}: {len(edges)} edges, degree {span}"]
 
     assert g.p is not None and g.seed is not None
     notes: list[str] = []
@@ -249,6 +295,20 @@ def _resolve_graph(
             f"for {n} robots; using seed {seed}"
         )
     return {"random": {"p": g.p, "seed": seed}, "informed": informed}, notes
+
+
+def _gather(spec: FormationFile) -> GatherRule | None:
+    """The file's `[gather]`; without one, from random starts, its defaults.
+
+    Random starts put robot i anywhere, not near slot i: in the file's order pairs of robots
+    cross the formation through each other, as the built-in shapes avoid by assigning the
+    nearest slots. Starts the file gives are already where the file wants the robots.
+    """
+    if spec.gather is not None:
+        return spec.gather.rule()
+    if spec.starts.kind == "random":
+        return GatherSpec().rule()
+    return None
 
 
 def _heading(vel: np.ndarray[Any, Any]) -> float | None:
@@ -370,7 +430,7 @@ def build_plan(
 
     graph: dict[str, object] | None = None
     if spec.graph is not None:
-        graph, graph_notes = _resolve_graph(spec.graph, robots, name)
+        graph, graph_notes = _resolve_graph(spec.graph, robots, offsets, name)
         notes.extend(graph_notes)
 
     if mode == "continuous":
@@ -404,7 +464,7 @@ def build_plan(
         retimed_from_s=timing.retimed_from,
         segments=tuple(timing.spans),
         description=spec.description,
-        gather=spec.gather.rule() if spec.gather is not None else None,
+        gather=_gather(spec),
         min_separation_m=after.min_separation_m,
     )
 

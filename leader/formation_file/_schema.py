@@ -170,22 +170,60 @@ SegmentSpec = Annotated[
 ]
 
 
-class GraphSpec(_Model):
-    """Erdős–Rényi (p, seed) as the report did, or explicit edges; agents by number."""
+GraphKind = Literal["erdos_renyi", "ring_lattice", "k_nearest", "delaunay", "edges"]
+GRAPH_KINDS: tuple[str, ...] = ("erdos_renyi", "ring_lattice", "k_nearest", "delaunay", "edges")
 
+# The fields each kind takes, besides `informed`; a kind given a field it does not use is an
+# error rather than silently ignored.
+_GRAPH_FIELDS: dict[str, tuple[str, ...]] = {
+    "erdos_renyi": ("p", "seed"),
+    "ring_lattice": ("k",),
+    "k_nearest": ("k",),
+    "delaunay": (),
+    "edges": ("edges",),
+}
+
+
+class GraphSpec(_Model):
+    """The robot-to-robot graph, agents by number: Erdős–Rényi (p, seed) as the report did,
+    a ring lattice (k on each side), the k nearest in the template, the template's Delaunay
+    triangulation, or explicit edges. Without `kind`, p and seed mean Erdős–Rényi and edges
+    alone mean explicit edges."""
+
+    kind: GraphKind | None = None
     p: Annotated[float, Field(ge=0, le=1)] | None = None
     seed: int | None = None
+    k: Annotated[int, Field(ge=1)] | None = None
     edges: list[tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]]] | None = None
     informed: Annotated[list[Annotated[int, Field(ge=1)]], Field(min_length=1)] | Literal["all"]
 
     @model_validator(mode="after")
     def _one_source(self) -> GraphSpec:
-        random = self.p is not None or self.seed is not None
-        if random == (self.edges is not None):
-            raise ValueError("give either p and seed, or edges")
-        if random and (self.p is None or self.seed is None):
-            raise ValueError("a random graph needs both p and seed")
+        given = [f for f in ("p", "seed", "k", "edges") if getattr(self, f) is not None]
+        if self.kind is None:
+            if "k" in given:
+                raise ValueError('k goes with kind = "ring_lattice" or "k_nearest"')
+            random = self.p is not None or self.seed is not None
+            if random == (self.edges is not None):
+                raise ValueError("give either p and seed, or edges, or a kind")
+            if random and (self.p is None or self.seed is None):
+                raise ValueError("a random graph needs both p and seed")
+            return self
+        wanted = _GRAPH_FIELDS[self.kind]
+        extra = [f for f in given if f not in wanted]
+        if extra:
+            raise ValueError(f"kind = {self.kind!r} takes no {' or '.join(extra)}")
+        missing = [f for f in wanted if f not in given]
+        if missing:
+            raise ValueError(f"kind = {self.kind!r} needs {' and '.join(missing)}")
         return self
+
+    @property
+    def generator(self) -> str:
+        """The kind, the default one filled in."""
+        if self.kind is not None:
+            return self.kind
+        return "edges" if self.edges is not None else "erdos_renyi"
 
 
 class StartsSpec(_Model):
