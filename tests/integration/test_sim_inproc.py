@@ -10,6 +10,7 @@ import json
 import os
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +83,44 @@ def test_another_seed_gives_another_run(
     _, first = circle
     other = inproc(tmp_path, "--robots", "4", "--duration", "3", "--seed", "7")
     assert other["per_robot"] != first["per_robot"]
+
+
+# Issue 11, formations that scale: a 16-robot ring from random starts on a graph that stays
+# sparse (each robot's 3 nearest in the template), its slots assigned from where the robots
+# stand since the file gives no [gather].
+RING16 = """
+name = "ring16-knn"
+[template]
+shape = "circle"
+radius = 1.0        # neighbours 0.39 m apart: two Burgers need 0.25 m
+[[segment]]
+type = "hold"
+duration_s = 60.0
+[graph]
+kind = "k_nearest"
+k = 3
+informed = [1]
+"""
+
+
+def test_a_ring_of_16_on_its_nearest_neighbours_settles_from_random_starts(
+    tmp_path: Path,
+) -> None:
+    formation = tmp_path / "ring16.toml"
+    formation.write_text(RING16)
+    out = tmp_path / "run"
+    m = inproc(out, "--robots", "16", "--formation", str(formation))
+    assert_contract(m, out, 16)
+    assert m["gather"]["rule"]["assign"] is True
+    unsettled = [r for r, p in m["per_robot"].items() if p["settle_time_s"] is None]
+    assert unsettled == [], m["per_robot"]
+    assert m["summary"]["collisions"] == 0
+    assert m["summary"]["final_error_max_m"] <= 0.02
+    # The run's graph is the generated one, as explicit edges: degree 3 to 4 on the ring.
+    graph = tomllib.loads((out / "swarm.toml").read_text())["graph"]
+    names = [f"tb3_{i}" for i in range(1, 17)]
+    degree = {r: sum(r in e for e in graph["edges"]) for r in names}
+    assert set(degree.values()) <= {3, 4} and graph["informed"] == ["tb3_1"]
 
 
 def test_process_only_options_are_refused(tmp_path: Path) -> None:
