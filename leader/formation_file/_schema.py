@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -171,7 +171,7 @@ SegmentSpec = Annotated[
 
 
 GraphKind = Literal["erdos_renyi", "ring_lattice", "k_nearest", "delaunay", "edges"]
-GRAPH_KINDS: tuple[str, ...] = ("erdos_renyi", "ring_lattice", "k_nearest", "delaunay", "edges")
+GRAPH_KINDS: tuple[str, ...] = get_args(GraphKind)
 
 # The fields each kind takes, besides `informed`; a kind given a field it does not use is an
 # error rather than silently ignored.
