@@ -339,7 +339,12 @@ def write_report(out: Path, rows: list[str], profiles: list[tuple[Case, list[str
             *table,
             "",
         ]
-    out.write_text("\n".join(lines))
+    # bench_agent_cpu.py writes its own section of the same file: it is kept.
+    old = out.read_text() if out.exists() else ""
+    begin, end = "<!-- agent-cost: begin -->", "<!-- agent-cost: end -->"
+    if begin in old and end in old:
+        lines += ["", begin + old.split(begin, 1)[1].split(end, 1)[0] + end]
+    out.write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
