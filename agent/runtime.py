@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -67,6 +68,7 @@ class AgentRuntime(AgentInputs):
         if problems:
             raise ValueError(f"agent {robot}: " + "; ".join(problems))
         self.others: dict[str, Sighting] = {}
+        self._drain_inputs: Callable[[], None] | None = None
         self.motion = MotionTracker(sf.look_ahead_m, sf.velocity_window_s)
         self.min_distance = -1.0
         self.deadlock = DeadlockState()
@@ -206,6 +208,11 @@ class AgentRuntime(AgentInputs):
         return "informed" if leader is not None else ("consensus" if neighbours else "alone")
 
     def tick(self, now: float) -> None:
+        if self._drain_inputs is None:
+            # Inputs are read once a tick from here on, not as each sample arrives: the
+            # tick is what uses them, and a wake-up per sample cost more than the reading.
+            self._drain_inputs = self.bus.deliver_on_demand()
+        self._drain_inputs()
         try:
             self._tick(now)
         except (ArithmeticError, ValueError) as exc:

@@ -34,6 +34,15 @@ class Bus(Protocol):
 
     def watch_liveliness(self, keyexpr: str, handler: LivelinessHandler) -> Subscription: ...
 
+    def deliver_on_demand(self) -> Callable[[], None]:
+        """From now on, run the handlers only when the returned function is called.
+
+        For a fixed-rate loop that reads its inputs once a tick: the bus then stops waking
+        the event loop for every sample. A bus that does not wake the loop on its own
+        returns a function that does nothing.
+        """
+        ...
+
     async def close(self) -> None: ...
 
 

@@ -9,6 +9,7 @@ are reported back. Only the fault key itself (`swarm/<s>/sim/fault/<name>`) gets
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from swarm.bus._base import Bus, Handler, LivelinessHandler, Subscription, Token
@@ -72,6 +73,9 @@ class FaultyBus:
             for w in self._watches:
                 for member in sorted(w.members):
                     w.handler(member, True)
+
+    def deliver_on_demand(self) -> Callable[[], None]:
+        return self.inner.deliver_on_demand()
 
     def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         if not self.partitioned:

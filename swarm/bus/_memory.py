@@ -10,6 +10,7 @@ within 1/freq (loop time) of the last one let through is dropped.
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from swarm.bus._base import Handler, LivelinessHandler, key_matches
@@ -205,6 +206,11 @@ class MemoryBus:
         self.hub.notify_liveliness(key, True)
         return token
 
+    def deliver_on_demand(self) -> Callable[[], None]:
+        # Deliveries are callbacks scheduled on the loop, as cheap as a drain would be: they
+        # stay as they are, and a run on the memory bus does not change with the consumer.
+        return _nothing
+
     def watch_liveliness(self, keyexpr: str, handler: LivelinessHandler) -> _LiveSub:
         sub = _LiveSub(keyexpr, handler, self.hub)
         self.hub.live_subs.append(sub)
@@ -219,3 +225,7 @@ class MemoryBus:
         for item in reversed(self._own):
             item.close()
         self._own.clear()
+
+
+def _nothing() -> None:
+    return None

@@ -59,6 +59,7 @@ class _Inbox:
         # Undelivered samples of `latest` subscriptions, by (handler, key).
         self._latest: dict[tuple[Handler, str], bytes] = {}
         self.replaced = 0  # samples superseded before delivery (latest subscriptions)
+        self.on_demand = False  # the owner drains; no wake-up per sample
 
     def push(self, fn: Callable[..., None], *args: Any) -> None:
         if len(self._queue) == INBOX_LIMIT:
@@ -87,6 +88,8 @@ class _Inbox:
         slot[0](slot[1], payload)
 
     def _wake(self) -> None:
+        if self.on_demand:
+            return
         with self._lock:
             if self._wake_pending:
                 return
@@ -94,6 +97,9 @@ class _Inbox:
         # RuntimeError: the loop closed while Zenoh still had samples in flight.
         with contextlib.suppress(RuntimeError):
             self._loop.call_soon_threadsafe(self._drain)
+
+    def drain(self) -> None:
+        self._drain()
 
     def _drain(self) -> None:
         with self._lock:
@@ -157,6 +163,12 @@ class ZenohBus:
     @property
     def replaced(self) -> int:
         return self._inbox.replaced
+
+    def deliver_on_demand(self) -> Callable[[], None]:
+        # Each wake-up is a write to the loop's self-pipe and a loop iteration; at an agent's
+        # few hundred samples a second that was a fifth of its CPU.
+        self._inbox.on_demand = True
+        return self._inbox.drain
 
     def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> _ZSub:
         inbox = self._inbox

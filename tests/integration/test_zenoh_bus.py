@@ -130,3 +130,33 @@ def test_a_latest_subscriber_that_fell_behind_skips_to_the_newest_sample(
         await b.close()
 
     asyncio.run(main())
+
+
+def test_a_bus_delivering_on_demand_runs_handlers_only_when_drained(router_port: int) -> None:
+    async def main() -> None:
+        a = await open_bus(_lossless(router_port))
+        b = await open_bus(BusProfile.local(router_port))
+        every: list[bytes] = []
+        newest: list[bytes] = []
+        b.subscribe("q/all", lambda k, p: every.append(p))
+        b.subscribe("q/latest", lambda k, p: newest.append(p), latest=True)
+        await _wait(lambda: (a.put("q/all", b"w") or True) and b"w" in every)
+        drain = b.deliver_on_demand()
+        for i in range(20):
+            a.put("q/all", b"%d" % i)
+            a.put("q/latest", b"%d" % i)
+        # Zenoh's thread hands the samples over; the loop is not woken for them.
+        deadline = time.monotonic() + 10
+        while b"19" not in b._inbox.pending_latest():
+            assert time.monotonic() < deadline, "the samples never reached the inbox"
+            await asyncio.sleep(0.01)
+        await asyncio.sleep(0)
+        assert set(every) == {b"w"} and newest == []  # (the warm-up may have sent a few)
+        drain()
+        # Queued ones in order, for a latest subscription only the newest.
+        assert [p for p in every if p != b"w"] == [b"%d" % i for i in range(20)]
+        assert newest == [b"19"]
+        await a.close()
+        await b.close()
+
+    asyncio.run(main())
