@@ -63,6 +63,7 @@ BENCHES = (
     Bench("view", _script("view"), ("--robots", "8", "--seconds", "5"), "view.md"),
     Bench("faults", _script("faults"), ("--quick",), "faults.md"),
     Bench("scale", _script("scale"), ("--quick",), "scale.md"),
+    Bench("agent_cpu", _script("agent_cpu"), ("--sim-s", "30"), "scale.md"),
 )
 
 
