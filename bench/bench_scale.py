@@ -340,10 +340,11 @@ def write_report(out: Path, rows: list[str], profiles: list[tuple[Case, list[str
             "",
         ]
     # bench_agent_cpu.py writes its own section of the same file: it is kept.
+    from bench_agent_cpu import BEGIN, END
+
     old = out.read_text() if out.exists() else ""
-    begin, end = "<!-- agent-cost: begin -->", "<!-- agent-cost: end -->"
-    if begin in old and end in old:
-        lines += ["", begin + old.split(begin, 1)[1].split(end, 1)[0] + end]
+    if BEGIN in old and END in old:
+        lines += ["", BEGIN + old.split(BEGIN, 1)[1].split(END, 1)[0] + END]
     out.write_text("\n".join(lines) + "\n")
 
 

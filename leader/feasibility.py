@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from leader.motions import Jet, ManySampler, TimeWarp, sample_array
+from leader.shapes import closest_approach, offsets_array
 from swarm.config import LimitsSection
 from swarm.geometry import FloatArray
 
@@ -52,8 +53,6 @@ _STILL_MPS = 1e-4
 # A retimed plan longer than this is refused: checking it would take hours of samples (and
 # gigabytes at a large swarm), and no one waits that long for a formation.
 MAX_RETIMED_S = 3600.0
-# Up to this many robots the plan check measures every pair of targets at once.
-ALL_PAIRS_UP_TO = 64
 # The reference may use this share of the agent's own acceleration limits, so that a
 # tracker still has room to correct errors.
 ACCEL_SHARE = 0.5
@@ -157,44 +156,13 @@ def _grid(duration: float, step: float) -> FloatArray:
     return np.linspace(0.0, duration, n)
 
 
-def _offsets_array(offsets: Mapping[str, tuple[float, float]]) -> FloatArray:
-    return np.array(list(offsets.values()), dtype=np.float64).reshape(-1, 2)
-
-
-def min_separation(position: FloatArray, all_pairs_up_to: int = ALL_PAIRS_UP_TO) -> float:
-    """The smallest distance between two robots' targets at any sample; inf for one robot.
-
-    `position` is (samples, robots, 2). A small swarm takes every pair at once; a large one a
-    k-d tree per sample (each target's nearest other), O(N log N) instead of O(N^2) a sample.
-    """
-    n = position.shape[1]
-    if n < 2:
-        return math.inf
-    if n <= all_pairs_up_to:
-        i, j = np.triu_indices(n, 1)
-        # In chunks of samples: the (samples, pairs, 2) differences stay a few MB.
-        rows = max(1, 200_000 // len(i))
-        best = math.inf
-        for k in range(0, position.shape[0], rows):
-            d = position[k : k + rows, i] - position[k : k + rows, j]
-            best = min(best, float(np.sqrt(np.min(np.sum(d * d, axis=-1)))))
-        return best
-    from scipy.spatial import cKDTree  # the leader's retiming loads scipy already
-
-    best = math.inf
-    for sample in position:
-        dist, _ = cKDTree(sample).query(sample, k=2)
-        best = min(best, float(np.min(dist[:, 1])))
-    return best
-
-
 def peaks_of(kin: Kinematics, robots: list[str], limits: Limits) -> Peaks:
     use = np.maximum(
         np.maximum(kin.wheel / limits.max_wheel_mps, kin.accel / limits.max_accel_mps2),
         np.abs(kin.angular_accel) / limits.max_angular_accel_radps2,
     )
     i, j = np.unravel_index(int(np.argmax(use)), use.shape)
-    sep = min_separation(kin.position)
+    sep = closest_approach(kin.position)
     return Peaks(
         wheel_mps=float(np.max(kin.wheel)),
         speed_mps=float(np.max(kin.speed)),
@@ -216,7 +184,7 @@ def kinematics(
 ) -> Kinematics:
     t = _grid(duration, step)
     return robot_kinematics(
-        sample_array(reference, t), t, _offsets_array(offsets), limits.half_track_m
+        sample_array(reference, t), t, offsets_array(offsets), limits.half_track_m
     )
 
 
@@ -305,7 +273,7 @@ def retime(
     if nominal is None:
         raise ValueError("only a finite trajectory can be retimed")
     robots = list(offsets)
-    off = _offsets_array(offsets)
+    off = offsets_array(offsets)
     tau = _grid(nominal, NOMINAL_STEP_S)
     h = float(tau[1] - tau[0])
     kin = robot_kinematics(sample_array(reference, tau), tau, off, limits.half_track_m)

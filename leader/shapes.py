@@ -18,17 +18,19 @@ Pure functions; a bad argument raises ValueError naming it.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from swarm.geometry import BURGER
+from swarm.geometry import BURGER, FloatArray
 
 Offsets = dict[str, tuple[float, float]]
 
 # Two Burger footprints side by side and a little air: the least distance two targets of a
 # plan may come to, so that the robots holding them never touch.
 SAFE_SPACING_M = 2 * BURGER.robot_radius_m + 0.04
+# Up to this many robots the closest approach is measured over every pair at once.
+ALL_PAIRS_UP_TO = 64
 
 
 def _clean(v: float) -> float:
@@ -99,11 +101,38 @@ def explicit(robots: Sequence[str], points: Sequence[tuple[float, float]]) -> Of
     return {name: (float(p[0]), float(p[1])) for name, p in zip(robots, points, strict=True)}
 
 
+def offsets_array(offsets: Mapping[str, tuple[float, float]]) -> FloatArray:
+    """The offsets as an (n, 2) array, in agent order."""
+    return np.array(list(offsets.values()), dtype=np.float64).reshape(-1, 2)
+
+
 def min_separation(offsets: Offsets) -> float:
     """Smallest distance between two template points (inf for a single robot)."""
-    pts = np.array(list(offsets.values()), dtype=np.float64).reshape(-1, 2)
-    if len(pts) < 2:
+    return closest_approach(offsets_array(offsets)[None])
+
+
+def closest_approach(position: FloatArray, all_pairs_up_to: int = ALL_PAIRS_UP_TO) -> float:
+    """The smallest distance between two robots' points at any sample; inf for one robot.
+
+    `position` is (samples, robots, 2). A small swarm takes every pair at once; a large one a
+    k-d tree per sample (each point's nearest other), O(N log N) instead of O(N^2) a sample.
+    """
+    n = position.shape[1]
+    if n < 2:
         return math.inf
-    d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
-    np.fill_diagonal(d, np.inf)
-    return float(d.min())
+    if n <= all_pairs_up_to:
+        i, j = np.triu_indices(n, 1)
+        # In chunks of samples: the (samples, pairs, 2) differences stay a few MB.
+        rows = max(1, 200_000 // len(i))
+        best = math.inf
+        for k in range(0, position.shape[0], rows):
+            d = position[k : k + rows, i] - position[k : k + rows, j]
+            best = min(best, float(np.sqrt(np.min(np.sum(d * d, axis=-1)))))
+        return best
+    from scipy.spatial import cKDTree  # only for large swarms: the planners load scipy anyway
+
+    best = math.inf
+    for sample in position:
+        dist, _ = cKDTree(sample).query(sample, k=2)
+        best = min(best, float(np.min(dist[:, 1])))
+    return best

@@ -212,7 +212,7 @@ def _generated(g: GraphSpec, offsets: shapes.Offsets) -> tuple[list[tuple[int, i
     so the graph is that of the formation wherever it goes.
     """
     n = len(offsets)
-    points = np.array(list(offsets.values()), dtype=np.float64).reshape(-1, 2)
+    points = shapes.offsets_array(offsets)
     if g.generator == "ring_lattice":
         assert g.k is not None
         if n < 2 * g.k + 1:

@@ -96,12 +96,9 @@ class _Inbox:
             self._wake_pending = True
         # RuntimeError: the loop closed while Zenoh still had samples in flight.
         with contextlib.suppress(RuntimeError):
-            self._loop.call_soon_threadsafe(self._drain)
+            self._loop.call_soon_threadsafe(self.drain)
 
     def drain(self) -> None:
-        self._drain()
-
-    def _drain(self) -> None:
         with self._lock:
             self._wake_pending = False
         # Only what is queued now: later pushes have scheduled their own drain, and the

@@ -37,9 +37,9 @@ INFORMED = "tb3_1"  # never killed: the ring loses a member, not its reference
 # circle-moving.toml), where every robot is moving; the killed one is the uninformed robot
 # furthest back, so no survivor has to drive through its body.
 MOVING = "/etc/swarm/sim/circle-moving.toml"
-# Into the recording: the circle is well on its way. The move is a quintic that starts once
-# the robots hold their slots (a few seconds in), so at 8 s the robots crept at 0.02 m/s,
-# which the "moving when killed" check could not tell from standing; at 14 s it is 0.08 m/s.
+# Into the recording, when the circle is well on its way: the move is a quintic that starts
+# once the robots hold their slots, so its first seconds are too slow (0.02 m/s at 8 s) for
+# the "moving when killed" check to tell from standing; at 14 s the robots drive 0.08 m/s.
 KILL_AFTER_S = 14.0
 TRUTH_PERIOD_S = 0.01  # trace.csv's rows: a command is seen at most this late
 STOP_WITHIN_S = 0.5

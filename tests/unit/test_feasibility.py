@@ -15,7 +15,6 @@ from leader.feasibility import (
     Limits,
     TooSlow,
     kinematics,
-    min_separation,
     peaks,
     retime,
 )
@@ -33,6 +32,7 @@ from leader.motions import (
     sample_array,
 )
 from leader.reference import Vec4
+from leader.shapes import closest_approach
 
 LIMITS = Limits()
 # The check grid for the hypothesis test is finer than the retimer's own (10 ms).
@@ -210,5 +210,5 @@ def test_the_plan_checks_minimum_separation_is_the_closest_pair_at_any_sample(
         default=math.inf,
     )
     # Both ways of measuring (every pair at once; a k-d tree per sample) give the same figure.
-    got = min_separation(pos, all_pairs_up_to=0 if tree else 64)
+    got = closest_approach(pos, all_pairs_up_to=0 if tree else 64)
     assert got == pytest.approx(brute, rel=1e-12, abs=1e-12)

@@ -165,6 +165,20 @@ def test_never_relaxed_while_outside_the_barriers_and_others_hold_still(
 
 @SETTINGS
 @given(th=angle, v=speed, w=turn, others=crowd_st)
+def test_filtering_the_filters_own_command_again_gives_it_back(
+    th: float, v: float, w: float, others: list[Other]
+) -> None:
+    # What lets the agent skip its second filtering when the acceleration limit leaves the
+    # command as it is (agent.runtime, SAME_COMMAND).
+    first = safe_command((0.0, 0.0, th), (v, w), others, P)
+    assume(not first.relaxed)
+    again = safe_command((0.0, 0.0, th), (first.v, first.w), others, P)
+    assert (again.v, again.w) == pytest.approx((first.v, first.w), abs=1e-9)
+    assert not again.escaping and set(again.active) == set(first.active)
+
+
+@SETTINGS
+@given(th=angle, v=speed, w=turn, others=crowd_st)
 def test_the_result_is_the_closest_admissible_command(
     th: float, v: float, w: float, others: list[Other]
 ) -> None:
