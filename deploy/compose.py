@@ -253,10 +253,17 @@ class Swarm:
     def containers(self) -> dict[str, dict[str, object]]:
         """Every container of the project, by service name: `docker inspect` of each."""
         ids = run(["docker", "ps", "-aq", "--filter", f"label={PROJECT_LABEL}={self.project}"])
-        if not ids.split():
-            return {}
-        found: list[dict[str, object]] = json.loads(run(["docker", "inspect", *ids.split()]))
+        found = inspect_present(ids.split())
         return {str(c["Config"]["Labels"][SERVICE_LABEL]): c for c in found}  # type: ignore[index]
+
+    def mounted_volumes(self) -> set[str]:
+        """The volumes this project's containers mount, anonymous ones too (they carry no
+        project label, so `leftovers` alone cannot find them once the containers are gone)."""
+        names: set[str] = set()
+        for c in self.containers().values():
+            mounts: list[dict[str, object]] = c.get("Mounts") or []  # type: ignore[assignment]
+            names |= {str(m["Name"]) for m in mounts if m.get("Type") == "volume"}
+        return names
 
     def health(self) -> dict[str, str]:
         """Service -> healthy / starting / unhealthy / exited / running (no check)."""
@@ -302,6 +309,32 @@ class Swarm:
             "networks": run(["docker", "network", "ls", "-q", "--filter", label]).split(),
             "volumes": run(["docker", "volume", "ls", "-q", "--filter", label]).split(),
         }
+
+
+def inspect_present(ids: Sequence[str]) -> list[dict[str, object]]:
+    """`docker inspect` of the containers that still exist among `ids`.
+
+    A container may go between listing and inspecting it (the recorder runs with --rm), and
+    `docker inspect` then fails for the whole list: that one is skipped, any other error raises.
+    """
+    if not ids:
+        return []
+    proc = subprocess.run(["docker", "inspect", *ids], capture_output=True, text=True, check=False)
+    if proc.returncode == 0:
+        found: list[dict[str, object]] = json.loads(proc.stdout)
+        return found
+    present: list[dict[str, object]] = []
+    for cid in ids:
+        one = subprocess.run(
+            ["docker", "inspect", cid], capture_output=True, text=True, check=False
+        )
+        if one.returncode == 0:
+            present += json.loads(one.stdout)
+        elif "no such object" not in one.stderr.lower():
+            raise ComposeError(
+                f"docker inspect {cid} exited {one.returncode}: {one.stderr.strip()}"
+            )
+    return present
 
 
 RECORDER_UID = 10001  # the image's `swarm` user

@@ -169,7 +169,10 @@ class _Run:
 
     async def start(self) -> None:
         self.router = router = Child(
-            "router", swarm_cmd("router", "--listen", f"tcp/127.0.0.1:{self.port}"), self.logs
+            "router",
+            swarm_cmd("router", "--listen", f"tcp/127.0.0.1:{self.port}"),
+            self.logs,
+            nice=CONTROL_NICE,
         )
         await wait_for(
             lambda: port_open(self.port) or not router.alive(),
@@ -258,7 +261,7 @@ class _Run:
             raise SimError(f"--mocap must be direct or natnet, not {opts.mocap!r}")
         self.children.append(Child("world", world_argv, self.logs, nice=CONTROL_NICE))
         leader_argv = swarm_cmd("leader", *common, "--formation", opts.formation, *opts.leader_args)
-        self.children.append(Child("leader", leader_argv, self.logs))
+        self.children.append(Child("leader", leader_argv, self.logs, nice=CONTROL_NICE))
         fault_flag = ["--fault-injection"] if opts.partitions else []
         for r in self.robots:
             argv = swarm_cmd(

@@ -20,7 +20,8 @@ from pathlib import Path
 
 from sim.errors import SimError
 
-# The niceness of the processes on the control path (agents, world, mocap bridge).
+# The niceness of every process a sim starts: each is on the control path (the router
+# carries every message, the leader every reference), so none may wait behind other work.
 CONTROL_NICE = -10
 
 

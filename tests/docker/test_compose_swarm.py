@@ -118,7 +118,6 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
     project = f"swarmci{os.getpid()}{tool.count(' ')}"
     image = f"swarm-formation:{project}"
     robots = compose.robot_names()
-    volumes_before = set(compose.run(["docker", "volume", "ls", "-q"]).split())
     t_start = time.monotonic()
     build_s = compose.build_image(image)
     swarm = compose.Swarm(project, variables={"SWARM_IMAGE": image, "FORMATION": "circle"})
@@ -221,14 +220,14 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
         assert survivors_max <= 0.05, f"kill at {at:.2f} s; worst (m, s): {worst}; {killed}"
         assert km["summary"]["collisions"] == 0
     finally:
+        # Only this project's volumes: another stack on the same daemon is not a leftover.
+        mounted = swarm.mounted_volumes()
         t_down = time.monotonic()
         swarm.down()
         down_s = time.monotonic() - t_down
         left = swarm.leftovers()
-        # Anonymous volumes carry no project label: any volume that is new counts too.
-        left["volumes"] += sorted(
-            set(compose.run(["docker", "volume", "ls", "-q"]).split()) - volumes_before
-        )
+        existing = set(compose.run(["docker", "volume", "ls", "-q"]).split())
+        left["volumes"] = sorted(set(left["volumes"]) | (mounted & existing))
         subprocess.run(["docker", "rmi", image], check=False, capture_output=True)
         compose.prune_build_stage()
         figures(
