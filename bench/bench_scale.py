@@ -263,10 +263,13 @@ FINDINGS = [
     "leave it.",
     "- **Still O(N) per agent per frame, O(N^2) per frame for the swarm: decoding the "
     "frame.** Every agent validates the whole `poses` message (N names against the name "
-    "pattern, 3 N numbers): 30 us of CPU at 16 robots, 180 us at 100, 2.3-2.7 ms at 1000. "
-    "A 1000-robot swarm whose agents take 10 frames a second spends 25 CPU seconds per "
-    "simulated second on that alone. Thinning the frames (`safety.others_pose_rate_hz`, "
-    "which the in-memory bus now honours as Zenoh does) divides it; only frames cut by area "
+    "pattern, 3 N numbers). It cost 28 us of CPU at 16 robots, 140 us at 100 and 1.4 ms at "
+    "1000 while a Python validator checked every number; pydantic's own strict float check "
+    "(swarm/protocol.py `Finite`) brought that to 12 us, 57 us and 0.6 ms (timeit, quiet "
+    "machine). A 1000-robot swarm whose agents take 10 frames a second still spends 6 CPU "
+    "seconds per simulated second on that alone. Thinning the frames "
+    "(`safety.others_pose_rate_hz`, which the in-memory bus now honours as Zenoh does) "
+    "divides it; only frames cut by area "
     "(a key per tile of the arena, each agent subscribed to the tiles within its sensing "
     "range) would make it O(robots nearby): a protocol change, left to the issue's item 2.",
     "- **A 1000-robot start-up was quadratic twice more**: the bus rebuilt every key's "

@@ -10,16 +10,15 @@ docs/protocol.md.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
-from typing import Annotated, Any, ClassVar, Literal, TypeVar
+from typing import Annotated, ClassVar, Literal, TypeVar
 
 import msgpack
 from pydantic import (
     BaseModel,
-    BeforeValidator,
     ConfigDict,
     Field,
+    Strict,
     StrictBool,
     StrictInt,
     ValidationError,
@@ -34,17 +33,10 @@ class ProtocolError(ValueError):
     """A payload that is not a valid v1 message; the text says which rule it broke."""
 
 
-def _finite_number(value: Any) -> float:
-    # Lax pydantic would turn "1.5" or True into a float: the wire must carry real numbers.
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"expected a number, got {type(value).__name__}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError("NaN and infinity are not allowed")
-    return number
-
-
-Finite = Annotated[float, BeforeValidator(_finite_number)]
+# Strict: lax pydantic would turn "1.5" or True into a float, and the wire must carry real
+# numbers (an int is one). Finiteness is the models' allow_inf_nan=False. Both are checked in
+# pydantic's core: a Python validator per number was the largest cost of decoding a big frame.
+Finite = Annotated[float, Strict()]
 Vec2 = tuple[Finite, Finite]
 Vec3 = tuple[Finite, Finite, Finite]
 Vec4 = tuple[Finite, Finite, Finite, Finite]
