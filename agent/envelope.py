@@ -25,6 +25,7 @@ Pure: numbers in, numbers out. Every limit comes from the swarm file's `[envelop
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,15 +188,38 @@ class Envelope:
 
     # ---- bounded influence ----
 
-    def ratio(self, n: Neighbour, own_xi: FloatArray) -> float:
-        """How many disagreement bounds `n` (brought to now) lies from our own estimate."""
-        gap = difference(extrapolate(n), own_xi)
-        return float(np.max(np.abs(gap) / self.disagreement))
+    def assess(self, n: Neighbour, own_xi: FloatArray) -> Assessed:
+        """`n` brought to now and compared with our own estimate, once for the whole tick."""
+        xi_now = extrapolate(n)
+        gap = difference(xi_now, own_xi)
+        size = np.abs(gap)
+        beyond = bool(np.any(size > self.disagreement))
+        return Assessed(n, gap, float(np.max(size / self.disagreement)), beyond)
+
+    def bound_sources(
+        self,
+        heard: Sequence[Neighbour],
+        leader: Neighbour | None,
+        own_xi: FloatArray,
+        own_rate: FloatArray,
+    ) -> tuple[list[Neighbour], int]:
+        """This tick's neighbours, each `bounded`, and how many lay beyond the bounds.
+
+        The leader is not bounded (the envelope already checked it), but it counts among
+        the sources that agree best.
+        """
+        assessed = [self.assess(n, own_xi) for n in heard]
+        ratios = [a.ratio for a in assessed]
+        if leader is not None:
+            ratios.append(self.assess(leader, own_xi).ratio)
+        best = min(ratios, default=1.0)
+        bounded = [self.bounded(a, own_xi, own_rate, best) for a in assessed]
+        return bounded, sum(a.beyond for a in assessed)
 
     def bounded(
-        self, n: Neighbour, own_xi: FloatArray, own_rate: FloatArray, best_ratio: float = 1.0
+        self, a: Assessed, own_xi: FloatArray, own_rate: FloatArray, best_ratio: float = 1.0
     ) -> Neighbour:
-        """`n` brought to now, saturated to within the disagreement bounds of our own.
+        """The assessed source saturated to within the disagreement bounds of our own.
 
         The result has age 0 (its state and rate are already carried to now). Within the
         bounds nothing changes. Beyond them, the state is clipped to the bound (one source
@@ -205,24 +229,16 @@ class Envelope:
         apart), all keep their weight and the estimates converge; once the honest ones
         agree, a neighbour claiming the formation is elsewhere weighs next to nothing.
         """
-        xi_now = extrapolate(n)
-        gap = difference(xi_now, own_xi)
-        ratio = float(np.max(np.abs(gap) / self.disagreement))
-        relative = ratio / max(1.0, best_ratio)
+        n = a.source
+        relative = a.ratio / max(1.0, best_ratio)
         weight = n.weight / relative**2 if relative > 1.0 else n.weight
-        clipped = np.clip(gap, -self.disagreement, self.disagreement)
+        clipped = np.clip(a.gap, -self.disagreement, self.disagreement)
         xi = np.asarray(own_xi, dtype=np.float64) + clipped
         xi[THETA] = wrap_angle(float(xi[THETA]))
-        rate_gap = rate_now(n) - np.asarray(own_rate, dtype=np.float64)
-        rate = np.asarray(own_rate, dtype=np.float64) + np.clip(
-            rate_gap, -self.rate_disagreement, self.rate_disagreement
-        )
+        own_rate = np.asarray(own_rate, dtype=np.float64)
+        rate_gap = rate_now(n) - own_rate
+        rate = own_rate + np.clip(rate_gap, -self.rate_disagreement, self.rate_disagreement)
         return Neighbour(xi, rate, 0.0, n.xi_accel, weight)
-
-    def disagrees(self, n: Neighbour, own_xi: FloatArray) -> bool:
-        """Whether `n` (brought to now) lies beyond the disagreement bounds of our own."""
-        gap = np.abs(difference(extrapolate(n), own_xi))
-        return bool(np.any(gap > self.disagreement))
 
     # ---- geofence ----
 
@@ -240,6 +256,16 @@ class Envelope:
             return v
         along = v * (math.cos(theta) * out[0] + math.sin(theta) * out[1])
         return 0.0 if along > 0.0 else v
+
+
+@dataclass(frozen=True)
+class Assessed:
+    """A neighbour's (or the leader's) message brought to now beside our own estimate."""
+
+    source: Neighbour
+    gap: FloatArray  # its state now minus ours, the orientation wrapped
+    ratio: float  # how many disagreement bounds away it is, in its worst component
+    beyond: bool  # some component lies beyond its bound
 
 
 def _finite(*vectors: tuple[float, ...]) -> bool:

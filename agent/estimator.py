@@ -42,6 +42,12 @@ Theory of operation.
   anchor is applied at the anchor time ("late", counted); one older than the last accepted
   pose is out of order and dropped ("stale"). Callers without a latency estimate may pass
   the receipt time: the filter is then a few milliseconds behind, nothing worse.
+- Arithmetic. The state is a tuple of three floats and the covariance the six entries of a
+  symmetric 3x3 (`Cov`), written out by hand: the filter runs at the mocap rate in every
+  agent, and at this size numpy's per-call overhead was most of its cost (an update took
+  about 100 us with numpy and 22 us without, an estimate 28 and 8 us). The structure is
+  used where it saves work: the motion Jacobian differs from the identity in one column,
+  and the measurement noise is diagonal.
 """
 
 from __future__ import annotations
@@ -173,6 +179,15 @@ class _Fix:
     yaw: float
 
 
+# A symmetric 3x3 matrix by its upper triangle: (m00, m01, m02, m11, m12, m22).
+Cov = tuple[float, float, float, float, float, float]
+State = tuple[float, float, float]
+
+
+def _diag(a: float, b: float, c: float) -> Cov:
+    return (a, 0.0, 0.0, b, 0.0, c)
+
+
 @dataclass(frozen=True)
 class _Segment:
     t: float  # the command (v, w) applies from t on
@@ -194,23 +209,106 @@ def _within_reach(a: _Fix, b: _Fix, c: FilterConfig, noise_scale: float) -> tupl
     return ok, dist
 
 
-def _predict(
-    x: FloatArray, p: FloatArray, v: float, w: float, dt: float, c: FilterConfig
-) -> tuple[FloatArray, FloatArray]:
-    """One constant-command segment: exact arc for the mean, linearised for the covariance."""
+def _predict(x: State, p: Cov, v: float, w: float, dt: float, c: FilterConfig) -> tuple[State, Cov]:
+    """One constant-command segment: exact arc for the mean, linearised for the covariance.
+
+    The covariance is F P F^T + G diag(sv^2, sw^2) G^T dt, with F the identity but for its
+    heading column (a, b, 1) and G = [[cos m, 0], [sin m, 0], [0, 1]] at the mid heading m.
+    """
     if dt <= 0.0:
         return x, p
-    x0, y0, th0 = float(x[0]), float(x[1]), float(x[2])
+    x0, y0, th0 = x
     x1, y1, th1 = unicycle_step(x0, y0, th0, v, w, dt)
     # The exact arc's derivative with respect to the initial heading is the displacement
     # turned by +90 deg; this holds for straight segments too.
-    f = np.array([[1.0, 0.0, -(y1 - y0)], [0.0, 1.0, x1 - x0], [0.0, 0.0, 1.0]])
+    a, b = -(y1 - y0), x1 - x0
     mid = th0 + 0.5 * w * dt
-    g = np.array([[math.cos(mid), 0.0], [math.sin(mid), 0.0], [0.0, 1.0]])
+    cm, sm = math.cos(mid), math.sin(mid)
     sv = c.speed_noise_mps + c.speed_noise_ratio * abs(v)
     sw = c.turn_noise_radps + c.turn_noise_ratio * abs(w)
-    q = (g * np.array([sv * sv, sw * sw])) @ g.T * dt
-    return np.array([x1, y1, th1]), f @ p @ f.T + q
+    qv, qw = sv * sv * dt, sw * sw * dt
+    p00, p01, p02, p11, p12, p22 = p
+    return (x1, y1, th1), (
+        p00 + 2.0 * a * p02 + a * a * p22 + cm * cm * qv,
+        p01 + a * p12 + b * p02 + a * b * p22 + cm * sm * qv,
+        p02 + a * p22,
+        p11 + 2.0 * b * p12 + b * b * p22 + sm * sm * qv,
+        p12 + b * p22,
+        p22 + qw,
+    )
+
+
+def _innovation(p: Cov, r: State, nu: State) -> tuple[float, Cov]:
+    """The squared Mahalanobis distance of innovation `nu`, and S^-1 for S = P + diag(r)."""
+    p00, p01, p02, p11, p12, p22 = p
+    s00, s11, s22 = p00 + r[0], p11 + r[1], p22 + r[2]
+    # S^-1 = adj(S) / det(S): S is symmetric, and so its adjugate.
+    a00 = s11 * s22 - p12 * p12
+    a01 = p02 * p12 - p01 * s22
+    a02 = p01 * p12 - p02 * s11
+    a11 = s00 * s22 - p02 * p02
+    a12 = p01 * p02 - s00 * p12
+    a22 = s00 * s11 - p01 * p01
+    det = s00 * a00 + p01 * a01 + p02 * a02
+    if not det > 0.0:
+        raise ArithmeticError("innovation covariance is not positive definite")
+    i00, i01, i02, i11, i12, i22 = (a / det for a in (a00, a01, a02, a11, a12, a22))
+    n0, n1, n2 = nu
+    d2 = (
+        n0 * (i00 * n0 + i01 * n1 + i02 * n2)
+        + n1 * (i01 * n0 + i11 * n1 + i12 * n2)
+        + n2 * (i02 * n0 + i12 * n1 + i22 * n2)
+    )
+    return d2, (i00, i01, i02, i11, i12, i22)
+
+
+def _correct(x: State, p: Cov, nu: State, s_inv: Cov, r: State) -> tuple[State, Cov]:
+    """The Kalman correction by innovation `nu`, with the gain K = P S^-1.
+
+    The covariance is in Joseph form, (I - K) P (I - K)^T + K diag(r) K^T, which stays
+    symmetric positive definite.
+    """
+    p00, p01, p02, p11, p12, p22 = p
+    i00, i01, i02, i11, i12, i22 = s_inv
+    n0, n1, n2 = nu
+    # K = P S^-1, row by row.
+    k00 = p00 * i00 + p01 * i01 + p02 * i02
+    k01 = p00 * i01 + p01 * i11 + p02 * i12
+    k02 = p00 * i02 + p01 * i12 + p02 * i22
+    k10 = p01 * i00 + p11 * i01 + p12 * i02
+    k11 = p01 * i01 + p11 * i11 + p12 * i12
+    k12 = p01 * i02 + p11 * i12 + p12 * i22
+    k20 = p02 * i00 + p12 * i01 + p22 * i02
+    k21 = p02 * i01 + p12 * i11 + p22 * i12
+    k22 = p02 * i02 + p12 * i12 + p22 * i22
+    post = (
+        x[0] + k00 * n0 + k01 * n1 + k02 * n2,
+        x[1] + k10 * n0 + k11 * n1 + k12 * n2,
+        wrap_angle(x[2] + k20 * n0 + k21 * n1 + k22 * n2),
+    )
+    # L = I - K; A = L P (full 3x3); then the upper triangle of A L^T + K R K^T.
+    l00, l01, l02 = 1.0 - k00, -k01, -k02
+    l10, l11, l12 = -k10, 1.0 - k11, -k12
+    l20, l21, l22 = -k20, -k21, 1.0 - k22
+    b00 = l00 * p00 + l01 * p01 + l02 * p02
+    b01 = l00 * p01 + l01 * p11 + l02 * p12
+    b02 = l00 * p02 + l01 * p12 + l02 * p22
+    b10 = l10 * p00 + l11 * p01 + l12 * p02
+    b11 = l10 * p01 + l11 * p11 + l12 * p12
+    b12 = l10 * p02 + l11 * p12 + l12 * p22
+    b20 = l20 * p00 + l21 * p01 + l22 * p02
+    b21 = l20 * p01 + l21 * p11 + l22 * p12
+    b22 = l20 * p02 + l21 * p12 + l22 * p22
+    r0, r1, r2 = r
+    cov = (
+        b00 * l00 + b01 * l01 + b02 * l02 + k00 * k00 * r0 + k01 * k01 * r1 + k02 * k02 * r2,
+        b00 * l10 + b01 * l11 + b02 * l12 + k00 * k10 * r0 + k01 * k11 * r1 + k02 * k12 * r2,
+        b00 * l20 + b01 * l21 + b02 * l22 + k00 * k20 * r0 + k01 * k21 * r1 + k02 * k22 * r2,
+        b10 * l10 + b11 * l11 + b12 * l12 + k10 * k10 * r0 + k11 * k11 * r1 + k12 * k12 * r2,
+        b10 * l20 + b11 * l21 + b12 * l22 + k10 * k20 * r0 + k11 * k21 * r1 + k12 * k22 * r2,
+        b20 * l20 + b21 * l21 + b22 * l22 + k20 * k20 * r0 + k21 * k21 * r1 + k22 * k22 * r2,
+    )
+    return post, cov
 
 
 class PoseFilter:
@@ -222,13 +320,15 @@ class PoseFilter:
         if problems:
             raise ValueError("; ".join(problems))
         c = self.cfg
-        self._r0 = np.diag(
-            [c.measurement_std_m**2, c.measurement_std_m**2, c.measurement_std_rad**2]
-        )
+        self._r0: State = (
+            c.measurement_std_m**2,
+            c.measurement_std_m**2,
+            c.measurement_std_rad**2,
+        )  # the measurement noise's diagonal
         self._scale2 = 1.0  # variance scale on _r0, adapted to the innovations
-        self._r = self._r0.copy()
-        self._x: FloatArray | None = None  # posterior at the anchor time
-        self._p = self._r.copy()
+        self._r = self._r0
+        self._x: State | None = None  # posterior at the anchor time
+        self._p: Cov = _diag(*self._r)
         self._t = 0.0  # anchor time
         self._cmd = (0.0, 0.0)  # command in effect at the anchor time
         self._log: deque[_Segment] = deque()  # commands after the anchor, in time order
@@ -281,10 +381,8 @@ class PoseFilter:
         late = t < self._t
         t_eff = max(t, self._t)
         prior_x, prior_p = self._propagate(t_eff)
-        nu = np.array([x - prior_x[0], y - prior_x[1], wrap_angle(z.yaw - float(prior_x[2]))])
-        s = prior_p + self._r
-        s_inv = np.linalg.inv(s)
-        d2 = float(nu @ s_inv @ nu)
+        nu = (x - prior_x[0], y - prior_x[1], wrap_angle(z.yaw - prior_x[2]))
+        d2, s_inv = _innovation(prior_p, self._r, nu)
         if reachable:
             self._adapt_noise(d2)
 
@@ -297,15 +395,11 @@ class PoseFilter:
             self._n["rejected_jump" if not reachable else "rejected_gate"] += 1
             return UpdateResult(False, reason, d2, dist)
 
-        k = prior_p @ s_inv
-        post_x = prior_x + k @ nu
-        post_x[2] = wrap_angle(float(post_x[2]))
-        i_k = np.eye(3) - k
-        post_p = i_k @ prior_p @ i_k.T + k @ self._r @ k.T  # Joseph form: stays symmetric PD
+        post_x, post_p = _correct(prior_x, prior_p, nu, s_inv, self._r)
         self._move_anchor(t_eff, post_x, post_p)
         # The jump bound is measured from the filtered pose, which carries less noise than
         # the raw one it came from.
-        self._fix = _Fix(t, float(post_x[0]), float(post_x[1]), float(post_x[2]))
+        self._fix = _Fix(t, *post_x)
         self._candidate, self._candidate_count = None, 0
         self._n["accepted"] += 1
         if late:
@@ -328,11 +422,11 @@ class PoseFilter:
             else ("predicting" if age <= c.gap_limit_s else "lost")
         )
         return Estimate(
-            float(x[0]),
-            float(x[1]),
-            float(x[2]),
+            x[0],
+            x[1],
+            x[2],
             _largest_std(p),
-            math.sqrt(max(0.0, float(p[2, 2]))),
+            math.sqrt(max(0.0, p[5])),
             age,
             status,
             math.sqrt(self._scale2),
@@ -348,7 +442,11 @@ class PoseFilter:
         c = self.cfg
         step = c.noise_adapt_rate * (min(d2, c.gate_chi2) / 3.0 - 1.0)
         self._scale2 = min(max(self._scale2 * math.exp(step), 1.0), c.max_noise_scale**2)
-        self._r = self._r0 * self._scale2
+        self._r = (
+            self._r0[0] * self._scale2,
+            self._r0[1] * self._scale2,
+            self._r0[2] * self._scale2,
+        )
 
     def _note_rejection(self, z: _Fix) -> bool:
         """Track consistent rejections; True when there are enough of them to reset."""
@@ -361,7 +459,7 @@ class PoseFilter:
         return self._candidate_count >= self.cfg.reset_after_rejections
 
     def _reinitialise(self, z: _Fix) -> None:
-        self._move_anchor(z.t, np.array([z.x, z.y, z.yaw]), self._r.copy())
+        self._move_anchor(z.t, (z.x, z.y, z.yaw), _diag(*self._r))
         self._fix = z
         self._candidate, self._candidate_count = None, 0
 
@@ -377,14 +475,14 @@ class PoseFilter:
         out.append((v, w, t_end - t))
         return out
 
-    def _propagate(self, t_end: float) -> tuple[FloatArray, FloatArray]:
+    def _propagate(self, t_end: float) -> tuple[State, Cov]:
         assert self._x is not None
         x, p = self._x, self._p
         for v, w, dt in self._segments(t_end):
             x, p = _predict(x, p, v, w, dt, self.cfg)
         return x, p
 
-    def _move_anchor(self, t: float, x: FloatArray, p: FloatArray) -> None:
+    def _move_anchor(self, t: float, x: State, p: Cov) -> None:
         """Make (x, p) the posterior at time t; commands before t are then in the past."""
         while self._log and self._log[0].t <= t:
             seg = self._log.popleft()
@@ -401,9 +499,9 @@ class PoseFilter:
             self._move_anchor(seg.t, x, p)
 
 
-def _largest_std(p: FloatArray) -> float:
+def _largest_std(p: Cov) -> float:
     """Square root of the largest eigenvalue of the 2x2 position block (closed form)."""
-    a, b, d = float(p[0, 0]), float(p[0, 1]), float(p[1, 1])
+    a, b, d = p[0], p[1], p[3]
     half_trace = 0.5 * (a + d)
     root = math.sqrt(max(0.0, 0.25 * (a - d) ** 2 + b * b))
     return math.sqrt(max(0.0, half_trace + root))

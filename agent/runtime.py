@@ -185,13 +185,8 @@ class AgentRuntime(AgentInputs):
         # Bounded influence: a neighbour far from our own estimate pulls no harder than one
         # at the bound, and weighs less the further it is off compared with the sources
         # that agree best, so one faulty neighbour cannot drag the formation away.
-        sources = heard + ([leader] if leader is not None else [])
-        best = min((self.envelope.ratio(n, own_now) for n in sources), default=1.0)
-        neighbours = []
-        for n in heard:
-            if self.envelope.disagrees(n, own_now):
-                self.counters.neighbour_clipped += 1
-            neighbours.append(self.envelope.bounded(n, own_now, own_rate, best))
+        neighbours, clipped = self.envelope.bound_sources(heard, leader, own_now, own_rate)
+        self.counters.neighbour_clipped += clipped
         self._xi_at = now
         result = consensus_step(
             self.xi,

@@ -1,8 +1,9 @@
 """One neighbour publishing garbage does not pull the formation: consensus on the 4-ring.
 
 Each agent runs the real consensus step on its neighbours' last states, through the
-envelope's bounded influence, exactly as AgentRuntime does; the formation error of an honest
-agent is its estimate's distance from the leader's xi_d (the target follows from it).
+envelope's bounded influence (`Envelope.bound_sources`, as AgentRuntime does); the formation
+error of an honest agent is its estimate's distance from the leader's xi_d (the target
+follows from it).
 """
 
 from __future__ import annotations
@@ -68,8 +69,7 @@ def steady_error(liar: str | None, garbage: str) -> float:
                 if CFG.is_informed(n)
                 else None
             )
-            best = min((ENV.ratio(m, xi[n]) for m in ns + ([lead] if lead else [])), default=1.0)
-            ns = [ENV.bounded(m, xi[n], rate[n], best) for m in ns]
+            ns, _ = ENV.bound_sources(ns, lead, xi[n], rate[n])
             r = consensus_step(
                 xi[n], rate[n], DT, ns, lead, CFG.control.kappa, None, CFG.control.self_weight
             )

@@ -69,14 +69,15 @@ def test_without_an_arena_the_generous_bound_applies() -> None:
 def test_a_far_neighbour_is_saturated_to_the_bound() -> None:
     own = np.array([0.0, 0.0, 0.0, 1.0])
     far = Neighbour(np.array([1000.0, 0.0, 3.0, 1.0]), np.array([0.2, 0.0, 0.0, 0.0]), 0.1)
-    b = ENV.bounded(far, own, np.zeros(4))
-    assert ENV.disagrees(far, own)
+    assessed = ENV.assess(far, own)
+    b = ENV.bounded(assessed, own, np.zeros(4))
+    assert assessed.beyond and assessed.ratio > 1.0
     assert b.xi[0] == pytest.approx(EnvelopeSection().disagreement_m)
     assert b.xi[2] == pytest.approx(EnvelopeSection().disagreement_rad)
     assert b.xi_rate[0] == pytest.approx(EnvelopeSection().rate_disagreement_mps)
     near = Neighbour(np.array([0.1, 0.0, 0.0, 1.0]), np.zeros(4), 0.0)
-    assert not ENV.disagrees(near, own)
-    np.testing.assert_allclose(ENV.bounded(near, own, np.zeros(4)).xi, near.xi)
+    assert not ENV.assess(near, own).beyond
+    np.testing.assert_allclose(ENV.bounded(ENV.assess(near, own), own, np.zeros(4)).xi, near.xi)
 
 
 def test_bounded_influence_limits_how_fast_one_liar_drags_the_estimate() -> None:
@@ -91,7 +92,8 @@ def test_bounded_influence_limits_how_fast_one_liar_drags_the_estimate() -> None
             liar = Neighbour(np.array([1000.0, 0.0, 0.0, 1.0]), np.zeros(4), 0.0)
             ns = [honest, liar]
             if bounded:
-                ns = [ENV.bounded(n, xi, rate) for n in ns]
+                ns, clipped = ENV.bound_sources(ns, None, xi, rate)
+                assert clipped == 1
             r = consensus_step(xi, rate, dt, ns, None, kappa)
             xi, rate = r.xi, r.xi_rate
         return float(xi[0])

@@ -11,7 +11,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.estimator import Estimate, FilterConfig, PoseFilter, check_config
+from agent.estimator import (
+    Estimate,
+    FilterConfig,
+    PoseFilter,
+    _correct,
+    _innovation,
+    _predict,
+    check_config,
+)
 from swarm.geometry import unicycle_step, wrap_angle
 
 TICK_HZ = 50.0
@@ -348,3 +356,77 @@ def test_heading_stays_wrapped_and_close(yaw: float, v: float, w: float) -> None
         assert -math.pi < e.theta <= math.pi
         assert abs(wrap_angle(e.theta - th)) < 0.03
     assert f.stats.rejected_gate + f.stats.rejected_jump == 0
+
+
+# ---- the hand-written 3x3 arithmetic against numpy's ----
+
+finite = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+def covariance(entries: list[float], floor: float) -> np.ndarray:
+    a = np.array(entries).reshape(3, 3)
+    return a @ a.T * 1e-3 + np.eye(3) * floor
+
+
+def upper(m: np.ndarray) -> tuple[float, ...]:
+    return tuple(float(v) for v in m[np.triu_indices(3)])
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(finite, min_size=9, max_size=9),
+    st.lists(st.floats(1e-8, 1e-2), min_size=3, max_size=3),
+    st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3),
+    st.lists(finite, min_size=3, max_size=3),
+)
+def test_the_correction_is_numpys_kalman_update_in_joseph_form(
+    entries: list[float], r: list[float], nu: list[float], x: list[float]
+) -> None:
+    p = covariance(entries, 1e-9)
+    big_r = np.diag(r)
+    s_inv = np.linalg.inv(p + big_r)
+    gain = p @ s_inv
+    i_k = np.eye(3) - gain
+    want_p = i_k @ p @ i_k.T + gain @ big_r @ gain.T
+    want_x = np.array(x) + gain @ np.array(nu)
+
+    d2, s_inv_ours = _innovation(upper(p), (r[0], r[1], r[2]), (nu[0], nu[1], nu[2]))
+    post, cov = _correct((x[0], x[1], x[2]), upper(p), (nu[0], nu[1], nu[2]), s_inv_ours, tuple(r))
+
+    assert d2 == pytest.approx(float(np.array(nu) @ s_inv @ np.array(nu)), rel=1e-7, abs=1e-12)
+    np.testing.assert_allclose(post[:2], want_x[:2], rtol=1e-9, atol=1e-12)
+    assert wrap_angle(post[2] - float(want_x[2])) == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_allclose(cov, upper(want_p), rtol=1e-6, atol=1e-15)
+    assert np.all(
+        np.linalg.eigvalsh(
+            np.array([[cov[0], cov[1], cov[2]], [cov[1], cov[3], cov[4]], [cov[2], cov[4], cov[5]]])
+        )
+        > 0
+    )
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(finite, min_size=9, max_size=9),
+    st.floats(-math.pi, math.pi),
+    st.floats(-0.3, 0.3),
+    st.floats(-3.0, 3.0),
+    st.floats(0.0, 0.5),
+)
+def test_the_prediction_is_the_linearised_arc_of_numpys_matrices(
+    entries: list[float], heading: float, v: float, w: float, dt: float
+) -> None:
+    c = FilterConfig()
+    p = covariance(entries, 0.0)
+    (x1, y1, th1), cov = _predict((0.2, -0.1, heading), upper(p), v, w, dt, c)
+    assert (x1, y1, th1) == pytest.approx(unicycle_step(0.2, -0.1, heading, v, w, dt))
+    if dt == 0.0:
+        assert cov == upper(p)
+        return
+    f = np.array([[1.0, 0.0, -(y1 + 0.1)], [0.0, 1.0, x1 - 0.2], [0.0, 0.0, 1.0]])
+    mid = heading + 0.5 * w * dt
+    g = np.array([[math.cos(mid), 0.0], [math.sin(mid), 0.0], [0.0, 1.0]])
+    sv = c.speed_noise_mps + c.speed_noise_ratio * abs(v)
+    sw = c.turn_noise_radps + c.turn_noise_ratio * abs(w)
+    want = f @ p @ f.T + g @ np.diag([sv * sv, sw * sw]) @ g.T * dt
+    np.testing.assert_allclose(cov, upper(want), rtol=1e-9, atol=1e-15)
