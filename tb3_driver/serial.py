@@ -426,6 +426,11 @@ class SerialDriver:
                 self._command = (0.0, 0.0)
                 self._write_command(link)
                 last_command_write = time.monotonic()
+                log.warning(
+                    "no command for %g s: wheels commanded to zero at unix time %.6f",
+                    self.deadline.timeout_s,
+                    time.time(),
+                )
             if now >= next_beat:
                 heartbeat = (heartbeat + 1) & 0xFF
                 link.write(FIELDS["heartbeat"].addr, heartbeat_params(heartbeat), "heartbeat")

@@ -13,6 +13,7 @@ import pytest
 from simrun import ATTEMPTS, read_trace, run_sim
 from test_serial_emulator import await_for, emulator, running, stopped
 
+from swarm.config import TimeoutsSection
 from tb3_driver.emulator import OpenCREmulator
 
 pytestmark = pytest.mark.integration
@@ -63,8 +64,9 @@ def test_a_frozen_agent_in_a_serial_emulated_sim_stops_its_robot_and_resumes(
     tmp_path: Path,
 ) -> None:
     # `swarm sim --freeze tb3_2@15:3` with every robot behind the serial driver, a pty and an
-    # emulated OpenCR: the wheel goal the OpenCR hands the world (the trace's tb3_2_v/_w) is
-    # zero within 0.5 s of the block, and the robot drives again once the loop is back.
+    # emulated OpenCR: the driver commands zero within its watchdog time of the block, the
+    # wheel goal the OpenCR hands the world (the trace's tb3_2_v/_w) is zero while the loop
+    # stays blocked, and the robot drives again once the loop is back.
     # The rotating circle keeps every robot moving, so a stop can only come from the freeze.
     m = run_sim(
         tmp_path,
@@ -86,10 +88,22 @@ def test_a_frozen_agent_in_a_serial_emulated_sim_stops_its_robot_and_resumes(
     v, w = col[f"{FROZEN}_v"], col[f"{FROZEN}_w"]
     before = (t > frozen_at - 1.0) & (t < frozen_at)
     assert np.abs(v[before]).min() > 0.02, "the robot was not moving when its agent froze"
+    # The agent's part: its driver's own thread commands zero once no command came for the
+    # watchdog time, though the loop that sends them is blocked. Measured where it happens:
+    # the trace only sees it after the pty, the emulated OpenCR, the bus and the world,
+    # whose delays on a loaded machine say nothing about the agent.
+    zeroed = [
+        float(z) - m["started_at"] - frozen_at
+        for z in re.findall(r"wheels commanded to zero at unix time ([0-9.]+)", log)
+    ]
+    zeroed_after = min((z for z in zeroed if z >= 0.0), default=None)
+    assert zeroed_after is not None, log[-2000:]
+    assert zeroed_after <= TimeoutsSection().watchdog_s + 0.1, f"zeroed {zeroed_after:.3f} s after"
+    # And the wheels: zero before the freeze ends, and zero until it does.
     zero = np.flatnonzero((t >= frozen_at) & (v == 0.0) & (w == 0.0))
     assert zero.size, "the OpenCR never saw a zero wheel goal while the agent was frozen"
     stopped_after = float(t[zero[0]]) - frozen_at
-    assert stopped_after <= 0.5, f"zero wheel goal {stopped_after:.3f} s after the freeze"
+    assert stopped_after < FREEZE_S - 1.0, f"zero wheel goal {stopped_after:.3f} s after the freeze"
     held = (t >= t[zero[0]]) & (t < frozen_at + FREEZE_S)
     assert np.abs(v[held]).max() == 0.0, "the robot moved again while its agent was frozen"
     after = (t > frozen_at + FREEZE_S) & (t < frozen_at + FREEZE_S + 3.0)
