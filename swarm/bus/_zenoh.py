@@ -6,15 +6,6 @@ drain it, wake the loop once. That coalescing keeps the hand-off cheap at high r
 every handler then runs on the loop thread, where an exception is caught and counted
 instead of vanishing inside Zenoh's thread.
 
-Zenoh's own work runs on two threads per process (`TWO_THREADS`) unless ZENOH_RUNTIME says
-otherwise: one receives (the callbacks above run on it), one does the rest. By default it
-starts five runtimes of six threads in all, and every sample crosses more of them on its
-way to Python. On the 2-core development machine the two threads took about a fifth less
-CPU for the same traffic (600 samples a second in, 100 out: 63-74 -> 51-54 ms per second,
-two runs each), and no process of the swarm needs Zenoh to work in parallel. Receiving
-stays on a thread of its own: with everything on one thread, two sessions of one process
-(a test's publisher and subscriber) stalled each other.
-
 A `latest` subscription keeps at most one undelivered sample per key: a newer one replaces
 it in place. Poses are the case: a controller that falls behind (pose frames at 120 Hz on a
 busy Pi) must act on the newest pose of each robot, not work through a backlog of old
@@ -28,7 +19,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import os
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -43,17 +33,8 @@ log = logging.getLogger(__name__)
 INBOX_LIMIT = 100_000
 
 
-# zenoh-runtime reads this variable (RON) once, when the process's first session starts.
-RUNTIME_ENV = "ZENOH_RUNTIME"
-TWO_THREADS = (
-    "(rx: (worker_threads: 1), app: (worker_threads: 1),"
-    " tx: (handover: app), acc: (handover: app), net: (handover: app))"
-)
-
-
 def zenoh_config(profile: BusProfile) -> zenoh.Config:
     """The Zenoh configuration of a profile (for probes that need a raw session)."""
-    os.environ.setdefault(RUNTIME_ENV, TWO_THREADS)
     conf = (
         zenoh.Config.from_file(str(profile.config_file))
         if profile.config_file is not None

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import os
-import subprocess
-import sys
 import threading
 import time
 
@@ -163,43 +160,3 @@ def test_a_bus_delivering_on_demand_runs_handlers_only_when_drained(router_port:
         await b.close()
 
     asyncio.run(main())
-
-
-THREADS_OF_A_BUS = """
-import asyncio, os, sys
-from swarm.bus import BusProfile, open_bus
-
-async def main() -> None:
-    bus = await open_bus(BusProfile.local(int(sys.argv[1])))
-    tasks = os.listdir("/proc/self/task")
-    print(" ".join(open(f"/proc/self/task/{t}/comm").read().strip() for t in tasks))
-    await bus.close()
-
-asyncio.run(main())
-"""
-
-
-@pytest.mark.parametrize(
-    ("runtime", "expect", "absent"),
-    [
-        (None, {"app-0", "rx-0"}, ("rx-1", "tx-", "acc-", "net-")),
-        ("(rx: (worker_threads: 2))", {"rx-0", "rx-1"}, ()),
-    ],
-    ids=["two-threads-by-default", "the-users-choice-wins"],
-)
-def test_zenoh_works_on_two_threads_unless_the_environment_says_otherwise(
-    router_port: int, runtime: str | None, expect: set[str], absent: tuple[str, ...]
-) -> None:
-    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
-    if runtime is not None:
-        env["ZENOH_RUNTIME"] = runtime
-    out = subprocess.run(
-        [sys.executable, "-c", THREADS_OF_A_BUS, str(router_port)],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=True,
-    ).stdout.split()
-    assert expect <= set(out), out
-    assert not [name for name in out if absent and name.startswith(absent)], out
