@@ -262,6 +262,26 @@ def _innovation(p: Cov, r: State, nu: State) -> tuple[float, Cov]:
     return d2, (i00, i01, i02, i11, i12, i22)
 
 
+Mat = tuple[float, float, float, float, float, float, float, float, float]  # 3x3, row-major
+
+
+def _times_sym(m: Mat, s: Cov) -> Mat:
+    """m @ s for a full m and a symmetric s."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
+    s00, s01, s02, s11, s12, s22 = s
+    return (
+        m00 * s00 + m01 * s01 + m02 * s02,
+        m00 * s01 + m01 * s11 + m02 * s12,
+        m00 * s02 + m01 * s12 + m02 * s22,
+        m10 * s00 + m11 * s01 + m12 * s02,
+        m10 * s01 + m11 * s11 + m12 * s12,
+        m10 * s02 + m11 * s12 + m12 * s22,
+        m20 * s00 + m21 * s01 + m22 * s02,
+        m20 * s01 + m21 * s11 + m22 * s12,
+        m20 * s02 + m21 * s12 + m22 * s22,
+    )
+
+
 def _correct(x: State, p: Cov, nu: State, s_inv: Cov, r: State) -> tuple[State, Cov]:
     """The Kalman correction by innovation `nu`, with the gain K = P S^-1.
 
@@ -269,36 +289,18 @@ def _correct(x: State, p: Cov, nu: State, s_inv: Cov, r: State) -> tuple[State, 
     symmetric positive definite.
     """
     p00, p01, p02, p11, p12, p22 = p
-    i00, i01, i02, i11, i12, i22 = s_inv
+    k = _times_sym((p00, p01, p02, p01, p11, p12, p02, p12, p22), s_inv)
+    k00, k01, k02, k10, k11, k12, k20, k21, k22 = k
     n0, n1, n2 = nu
-    # K = P S^-1, row by row.
-    k00 = p00 * i00 + p01 * i01 + p02 * i02
-    k01 = p00 * i01 + p01 * i11 + p02 * i12
-    k02 = p00 * i02 + p01 * i12 + p02 * i22
-    k10 = p01 * i00 + p11 * i01 + p12 * i02
-    k11 = p01 * i01 + p11 * i11 + p12 * i12
-    k12 = p01 * i02 + p11 * i12 + p12 * i22
-    k20 = p02 * i00 + p12 * i01 + p22 * i02
-    k21 = p02 * i01 + p12 * i11 + p22 * i12
-    k22 = p02 * i02 + p12 * i12 + p22 * i22
     post = (
         x[0] + k00 * n0 + k01 * n1 + k02 * n2,
         x[1] + k10 * n0 + k11 * n1 + k12 * n2,
         wrap_angle(x[2] + k20 * n0 + k21 * n1 + k22 * n2),
     )
-    # L = I - K; A = L P (full 3x3); then the upper triangle of A L^T + K R K^T.
-    l00, l01, l02 = 1.0 - k00, -k01, -k02
-    l10, l11, l12 = -k10, 1.0 - k11, -k12
-    l20, l21, l22 = -k20, -k21, 1.0 - k22
-    b00 = l00 * p00 + l01 * p01 + l02 * p02
-    b01 = l00 * p01 + l01 * p11 + l02 * p12
-    b02 = l00 * p02 + l01 * p12 + l02 * p22
-    b10 = l10 * p00 + l11 * p01 + l12 * p02
-    b11 = l10 * p01 + l11 * p11 + l12 * p12
-    b12 = l10 * p02 + l11 * p12 + l12 * p22
-    b20 = l20 * p00 + l21 * p01 + l22 * p02
-    b21 = l20 * p01 + l21 * p11 + l22 * p12
-    b22 = l20 * p02 + l21 * p12 + l22 * p22
+    # L = I - K, B = L P; then the upper triangle of B L^T + K R K^T.
+    lm: Mat = (1.0 - k00, -k01, -k02, -k10, 1.0 - k11, -k12, -k20, -k21, 1.0 - k22)
+    l00, l01, l02, l10, l11, l12, l20, l21, l22 = lm
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = _times_sym(lm, p)
     r0, r1, r2 = r
     cov = (
         b00 * l00 + b01 * l01 + b02 * l02 + k00 * k00 * r0 + k01 * k01 * r1 + k02 * k02 * r2,
