@@ -11,12 +11,10 @@ engine itself (deploy/ci_docker_setup.sh), so a missing engine there is a broken
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import os
 import shutil
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from repo_scripts import load_script
 
 pytestmark = [pytest.mark.docker, pytest.mark.timeout(600)]
 
@@ -47,12 +46,7 @@ KEEP_FORMATION_AFTER_S = 5.0  # the survivors' errors are judged from 5 s after 
 
 
 def load_compose() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("deploy_compose", DEPLOY / "compose.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["deploy_compose"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(DEPLOY / "compose.py", "deploy_compose")
 
 
 compose = load_compose()

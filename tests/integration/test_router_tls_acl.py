@@ -10,7 +10,6 @@ priority, which arrives after anything sent before it would have.
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import json
 import re
 import shutil
@@ -25,6 +24,7 @@ from types import ModuleType
 from typing import Any
 
 import pytest
+from repo_scripts import load_script
 
 from swarm.bus import Bus, BusProfile, open_bus
 
@@ -46,12 +46,7 @@ def free_port() -> int:
 
 
 def gen_acl() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("gen_acl_it", ZENOH / "gen_acl.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["gen_acl_it"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(ZENOH / "gen_acl.py", "gen_acl_it")
 
 
 def make_certs(certs: Path, *members: str) -> None:

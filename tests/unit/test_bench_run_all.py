@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 from types import ModuleType
+
+from repo_scripts import load_script
 
 BENCH = Path(__file__).resolve().parents[2] / "bench"
 
 
 def run_all() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("run_all", BENCH / "run_all.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+    return load_script(BENCH / "run_all.py", "run_all")
 
 
 def test_every_bench_script_is_run() -> None:

@@ -6,24 +6,19 @@ The recorder container runs with --rm, so it can go between `docker ps` listing 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
 from types import ModuleType
 
 import pytest
+from repo_scripts import load_script
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 
 
 def load_compose() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("deploy_compose_tool", DEPLOY / "compose.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["deploy_compose_tool"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(DEPLOY / "compose.py", "deploy_compose_tool")
 
 
 compose = load_compose()

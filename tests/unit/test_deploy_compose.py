@@ -7,16 +7,15 @@ tests/docker/test_compose_swarm.py runs the whole file under a real Docker engin
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
 import re
-import sys
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 import pytest
+from repo_scripts import load_script
 
 from swarm.config import load_config
 
@@ -26,12 +25,7 @@ DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 
 
 def generator() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("compose_gen", DEPLOY / "compose_gen.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["compose_gen"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(DEPLOY / "compose_gen.py", "compose_gen")
 
 
 def load(text: str) -> dict[str, Any]:

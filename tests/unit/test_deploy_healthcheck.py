@@ -2,24 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
 import socket
-import sys
 from pathlib import Path
 from types import ModuleType
 
 import pytest
+from repo_scripts import load_script
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 
 
 def healthcheck() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("healthcheck", DEPLOY / "healthcheck.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["healthcheck"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(DEPLOY / "healthcheck.py", "healthcheck")
 
 
 def test_listening_and_connected_follow_the_sockets() -> None:

@@ -7,14 +7,13 @@ tests/integration/test_router_topologies.py).
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 import pytest
+from repo_scripts import load_script
 
 zenoh = pytest.importorskip("zenoh")
 
@@ -23,12 +22,7 @@ CONFIGS = sorted(p.name for p in ZENOH.glob("*.json5"))
 
 
 def gen_acl() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("gen_acl", ZENOH / "gen_acl.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["gen_acl"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(ZENOH / "gen_acl.py", "gen_acl")
 
 
 def get(conf: Any, key: str) -> Any:
