@@ -53,7 +53,9 @@ def leader_xi_at(samples: Sequence[LeaderSample], stamps: Sequence[float], t: fl
         return np.array(samples[0].xi)
     s = samples[i]
     dt = t - s.stamp
-    return np.array(s.xi) + np.array(s.xi_rate) * dt + 0.5 * np.array(s.xi_accel) * dt * dt
+    accel = 0.5 * np.array(s.xi_accel) * dt * dt
+    xi: FloatArray = np.array(s.xi) + np.array(s.xi_rate) * dt + accel
+    return xi
 
 
 def build_trace(

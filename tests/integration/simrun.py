@@ -6,6 +6,7 @@ import csv
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -14,14 +15,25 @@ from typing import Any
 # agents coast on stale poses or stop while the reference runs on, and the run's figures
 # measure how busy the machine was. Such a run is repeated, up to ATTEMPTS in all, and if
 # the world never kept time the test fails saying so, rather than on an accuracy figure.
-# A repeat writes over the same run folder.
+# The same goes for a run `swarm sim` refused because its trace missed too much of it, and
+# for a run in which the premise a test states (the robot was moving when its agent froze)
+# did not hold. A repeat writes over the same run folder.
 WORLD_STALL_LIMIT_S = 0.25
 ATTEMPTS = 3
 
+# Why a finished run cannot test what the caller wants (None: it can), from its metrics
+# and its run folder.
+Premise = Callable[[dict[str, Any], Path], str | None]
 
-def run_sim(out: Path, *args: str, timeout: float = 240) -> dict[str, Any]:
-    gaps = []
+
+def run_sim(
+    out: Path, *args: str, timeout: float = 240, premise: Premise | None = None
+) -> dict[str, Any]:
+    from sim.report import coverage_problem
+
+    unusable = []
     for _ in range(ATTEMPTS):
+        (out / "metrics.json").unlink(missing_ok=True)
         res = subprocess.run(
             [sys.executable, "-m", "swarm", "sim", "--out", str(out), "--no-live", *args],
             capture_output=True,
@@ -29,16 +41,24 @@ def run_sim(out: Path, *args: str, timeout: float = 240) -> dict[str, Any]:
             timeout=timeout,
             check=False,
         )
-        assert res.returncode == 0, res.stderr[-3000:]
-        metrics: dict[str, Any] = json.loads((out / "metrics.json").read_text())
+        written = out / "metrics.json"
+        metrics: dict[str, Any] = json.loads(written.read_text()) if written.exists() else {}
+        if res.returncode != 0:
+            problem = coverage_problem(metrics) if metrics else None
+            assert problem is not None, res.stderr[-3000:]
+            unusable.append(problem)
+            continue
         gap = metrics["summary"]["world_max_gap_s"]
-        if gap is None or gap <= WORLD_STALL_LIMIT_S:
+        if gap is not None and gap > WORLD_STALL_LIMIT_S:
+            unusable.append(f"the world waited {gap:.2f} s between ground-truth samples")
+            continue
+        why = premise(metrics, out) if premise is not None else None
+        if why is None:
             return metrics
-        gaps.append(gap)
+        unusable.append(why)
     raise AssertionError(
-        f"the simulated world never kept real time in {ATTEMPTS} runs (longest waits between "
-        f"ground-truth samples: {', '.join(f'{g:.2f} s' for g in gaps)}): the machine is too "
-        "busy to measure the controller"
+        f"none of {ATTEMPTS} runs could measure the controller ({'; '.join(unusable)}): "
+        "the machine is too busy"
     )
 
 

@@ -109,10 +109,19 @@ def test_an_agent_shrugs_off_random_payloads(router_port: int, tmp_path: Path) -
             await wait(lambda: counted() >= 0.95 * sent, 60, "the rejections to be counted")
         except AssertionError as exc:
             raise AssertionError(f"{exc}: {counted()} of {sent} counted") from None
+
+        # The flood on tb3_1's own pose keys came at 14 times the mocap rate, and a latest
+        # subscription keeps one undelivered sample a key: while it lasted, the garbage could
+        # replace most genuine poses before a tick read them, and the agent may have stopped
+        # for want of a fresh pose, as it must (mode "no-pose"). Once it ends, the agent is
+        # back in the formation, which is where it was.
+        def back() -> bool:
+            mode = status["tb3_1"].get("mode")
+            return mode in ("informed", "consensus") and all(error(r) < 0.02 for r in robots)
+
+        await wait(back, 10, "tb3_1 back in an unchanged formation")
         after = dict(status["tb3_1"])
-        assert after["mode"] in ("informed", "consensus")
         assert float(after["period_p50_ms"]) == pytest.approx(20.0, abs=1.0)  # type: ignore[arg-type]
-        assert all(error(r) < 0.02 for r in robots), "the formation must be unaffected"
         await bus.close()
 
     with three_robot_swarm(data, router_port, tmp_path) as procs:

@@ -7,6 +7,7 @@ import re
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -67,7 +68,10 @@ def test_a_frozen_agent_in_a_serial_emulated_sim_stops_its_robot_and_resumes(
     # emulated OpenCR: the driver commands zero within its watchdog time of the block, the
     # wheel goal the OpenCR hands the world (the trace's tb3_2_v/_w) is zero while the loop
     # stays blocked, and the robot drives again once the loop is back.
-    # The rotating circle keeps every robot moving, so a stop can only come from the freeze.
+    # The rotating circle keeps every robot moving, so a stop can only come from the freeze;
+    # a run in which the robot was not moving when its agent froze (on a loaded machine the
+    # loop ran late before the freeze, and the watchdog stopped the wheels then) cannot
+    # test the freeze, and run_sim repeats it.
     m = run_sim(
         tmp_path,
         "--formation",
@@ -78,16 +82,11 @@ def test_a_frozen_agent_in_a_serial_emulated_sim_stops_its_robot_and_resumes(
         "serial-emulated",
         "--freeze",
         f"{FROZEN}@15:{FREEZE_S:g}",
+        premise=_moving_when_frozen,
     )
-    log = (tmp_path / "logs" / f"{FROZEN}.log").read_text()
-    found = re.search(r"event loop blocked for [0-9.]+ s from unix time ([0-9.]+)", log)
-    assert found, log[-2000:]
-    frozen_at = float(found.group(1)) - m["started_at"]
+    log, frozen_at = _freeze(m, tmp_path)
     t, col = read_trace(tmp_path / "trace.csv")
-    assert 2.0 < frozen_at < t[-1] - FREEZE_S - 3.0, f"froze at {frozen_at:.2f} s of the trace"
     v, w = col[f"{FROZEN}_v"], col[f"{FROZEN}_w"]
-    before = (t > frozen_at - 1.0) & (t < frozen_at)
-    assert np.abs(v[before]).min() > 0.02, "the robot was not moving when its agent froze"
     # The agent's part: its driver's own thread commands zero once no command came for the
     # watchdog time, though the loop that sends them is blocked. Measured where it happens:
     # the trace only sees it after the pty, the emulated OpenCR, the bus and the world,
@@ -108,3 +107,22 @@ def test_a_frozen_agent_in_a_serial_emulated_sim_stops_its_robot_and_resumes(
     assert np.abs(v[held]).max() == 0.0, "the robot moved again while its agent was frozen"
     after = (t > frozen_at + FREEZE_S) & (t < frozen_at + FREEZE_S + 3.0)
     assert np.abs(v[after]).max() > 0.02, "the robot did not drive again after the freeze"
+
+
+def _freeze(m: dict[str, Any], out: Path) -> tuple[str, float]:
+    """The frozen agent's log, and when (in the trace's seconds) its loop blocked."""
+    log = (out / "logs" / f"{FROZEN}.log").read_text()
+    found = re.search(r"event loop blocked for [0-9.]+ s from unix time ([0-9.]+)", log)
+    assert found, log[-2000:]
+    return log, float(found.group(1)) - m["started_at"]
+
+
+def _moving_when_frozen(m: dict[str, Any], out: Path) -> str | None:
+    _, frozen_at = _freeze(m, out)
+    t, col = read_trace(out / "trace.csv")
+    assert 2.0 < frozen_at < t[-1] - FREEZE_S - 3.0, f"froze at {frozen_at:.2f} s of the trace"
+    before = (t > frozen_at - 1.0) & (t < frozen_at)
+    slowest = float(np.abs(col[f"{FROZEN}_v"][before]).min())
+    if slowest > 0.02:
+        return None
+    return f"{FROZEN} was not moving when its agent froze (|v| down to {slowest:.3f} m/s)"
