@@ -45,7 +45,22 @@ def _die_with_parent() -> None:
     # Linux prctl(PR_SET_PDEATHSIG, SIGTERM): the child is told to stop if we vanish.
     with contextlib.suppress(Exception):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
-    os.setpgrp()  # our own group, so a terminal's Ctrl-C reaches only the orchestrator
+    # Our own session (and so process group), so a terminal's Ctrl-C reaches only the
+    # orchestrator, and our own scheduling autogroup (below).
+    os.setsid()
+
+
+def _raise_priority(nice: int) -> None:
+    # Where the kernel groups tasks by session (sched_autogroup_enabled, the default of
+    # most distributions), it shares the CPU between sessions first and applies a process's
+    # niceness only within its session: children at nice -10 in the caller's session shared
+    # one half of a 2-core machine while another session's job kept a core busy, and a
+    # fifth of the agents' ticks came late. So the child's own session gets the niceness
+    # too. Only root may raise priority; without it the run goes on as it is.
+    with contextlib.suppress(OSError):
+        os.nice(nice)
+    with contextlib.suppress(OSError):  # (no such file: a kernel without autogroups)
+        Path("/proc/self/autogroup").write_text(f"{nice}\n")
 
 
 def swarm_cmd(*args: str) -> list[str]:
@@ -67,10 +82,8 @@ class Child:
         def setup() -> None:
             _die_with_parent()
             if nice:
-                # Control loops first, as a robot's service unit would run them (Nice=-10);
-                # only root may raise priority, and without it the run goes on as it is.
-                with contextlib.suppress(OSError):
-                    os.nice(nice)
+                # Control loops first, as a robot's service unit would run them (Nice=-10).
+                _raise_priority(nice)
 
         self.proc = subprocess.Popen(
             argv,
