@@ -63,14 +63,6 @@ def _raise_priority(nice: int) -> None:
         Path("/proc/self/autogroup").write_text(f"{nice}\n")
 
 
-def control_process() -> None:
-    """`preexec_fn` for a process on a swarm's control path that is started without `Child`
-    (the test suite's own swarms): stopped with its parent, in its own session, at
-    CONTROL_NICE, as a sim's children are."""
-    _die_with_parent()
-    _raise_priority(CONTROL_NICE)
-
-
 def swarm_cmd(*args: str) -> list[str]:
     """`swarm ARGS...` with this interpreter, so children run the same installation."""
     return [sys.executable, "-m", "swarm", *args]

@@ -10,8 +10,6 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from sim.processes import control_process
-
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -42,7 +40,6 @@ def router_port() -> Iterator[int]:
         [sys.executable, "-m", "swarm", "router", "--listen", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-        preexec_fn=control_process,
     )
     try:
         # A router that fails exits, and that ends the wait at once; the deadline only

@@ -14,7 +14,6 @@ from typing import Any
 
 import tomli_w
 
-from sim.processes import control_process
 from swarm.protocol import AgentState
 
 STARTS = {"tb3_1": [0.6, 0.3, 0.0], "tb3_2": [-0.6, 0.5, 1.0], "tb3_3": [0.0, -0.7, -2.0]}
@@ -37,12 +36,7 @@ def three_robot_swarm(
     argvs += [["agent", *common, "--robot", f"tb3_{i}"] for i in (1, 2, 3)]
     logs = [(folder / f"{n}.log").open("w") for n in ("world", "leader", "a1", "a2", "a3")]
     procs = [
-        subprocess.Popen(
-            [sys.executable, "-m", "swarm", *a],
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            preexec_fn=control_process,  # as `swarm sim` runs its children
-        )
+        subprocess.Popen([sys.executable, "-m", "swarm", *a], stdout=log, stderr=subprocess.STDOUT)
         for a, log in zip(argvs, logs, strict=True)
     ]
     try:
