@@ -53,10 +53,10 @@ def _die_with_parent() -> None:
 def _raise_priority(nice: int) -> None:
     # Where the kernel groups tasks by session (sched_autogroup_enabled, the default of
     # most distributions), it shares the CPU between sessions first and applies a process's
-    # niceness only within its session: children at nice -10 in the caller's session shared
-    # one half of a 2-core machine while another session's job kept a core busy, and a
-    # fifth of the agents' ticks came late. So the child's own session gets the niceness
-    # too. Only root may raise priority; without it the run goes on as it is.
+    # niceness only within its session, so a busy job in another session would take its
+    # share whatever our niceness: the child's own session gets the niceness too
+    # (docs/architecture.md has the figures). Only root may raise priority; without it the
+    # run goes on as it is.
     with contextlib.suppress(OSError):
         os.nice(nice)
     with contextlib.suppress(OSError):  # (no such file: a kernel without autogroups)

@@ -31,9 +31,10 @@ def run_sim(
 ) -> dict[str, Any]:
     from sim.report import coverage_problem
 
+    written = out / "metrics.json"
     unusable = []
     for _ in range(ATTEMPTS):
-        (out / "metrics.json").unlink(missing_ok=True)
+        written.unlink(missing_ok=True)
         res = subprocess.run(
             [sys.executable, "-m", "swarm", "sim", "--out", str(out), "--no-live", *args],
             capture_output=True,
@@ -41,7 +42,6 @@ def run_sim(
             timeout=timeout,
             check=False,
         )
-        written = out / "metrics.json"
         metrics: dict[str, Any] = json.loads(written.read_text()) if written.exists() else {}
         if res.returncode != 0:
             problem = coverage_problem(metrics) if metrics else None
