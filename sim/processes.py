@@ -45,22 +45,7 @@ def _die_with_parent() -> None:
     # Linux prctl(PR_SET_PDEATHSIG, SIGTERM): the child is told to stop if we vanish.
     with contextlib.suppress(Exception):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
-    # Our own session (and so process group), so a terminal's Ctrl-C reaches only the
-    # orchestrator, and our own scheduling autogroup (below).
-    os.setsid()
-
-
-def _raise_priority(nice: int) -> None:
-    # Where the kernel groups tasks by session (sched_autogroup_enabled, the default of
-    # most distributions), it shares the CPU between sessions first and applies a process's
-    # niceness only within its session, so a busy job in another session would take its
-    # share whatever our niceness: the child's own session gets the niceness too
-    # (docs/architecture.md has the figures). Only root may raise priority; without it the
-    # run goes on as it is.
-    with contextlib.suppress(OSError):
-        os.nice(nice)
-    with contextlib.suppress(OSError):  # (no such file: a kernel without autogroups)
-        Path("/proc/self/autogroup").write_text(f"{nice}\n")
+    os.setpgrp()  # our own group, so a terminal's Ctrl-C reaches only the orchestrator
 
 
 def swarm_cmd(*args: str) -> list[str]:
@@ -82,8 +67,10 @@ class Child:
         def setup() -> None:
             _die_with_parent()
             if nice:
-                # Control loops first, as a robot's service unit would run them (Nice=-10).
-                _raise_priority(nice)
+                # Control loops first, as a robot's service unit would run them (Nice=-10);
+                # only root may raise priority, and without it the run goes on as it is.
+                with contextlib.suppress(OSError):
+                    os.nice(nice)
 
         self.proc = subprocess.Popen(
             argv,
