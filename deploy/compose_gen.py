@@ -81,7 +81,10 @@ COMMAND_TIMEOUT_S = 0.3
 # Each container's health: its Zenoh link to the router is up (deploy/healthcheck.py reads
 # the container's own /proc/net/tcp; no Zenoh session is opened, so it costs ~20 ms).
 HEALTHCHECK = "/usr/local/lib/swarm/healthcheck.py"
-HEALTH_TIMING = {"interval": "2s", "timeout": "2s", "retries": 15}
+# Each check is a `docker exec`, and the engine's work around it costs more than the check:
+# every 2 s in seven containers, half a core of a two-core machine. A loaded machine makes
+# it slow, not wrong, hence the long timeout (deploy/README.md, "Health").
+HEALTH_TIMING = {"interval": "10s", "timeout": "10s", "retries": 3}
 
 
 def var(name: str) -> str:

@@ -26,9 +26,9 @@ services:
       - /usr/local/lib/swarm/healthcheck.py
       - listening
       - '7447'
-      interval: 2s
-      timeout: 2s
-      retries: 15
+      interval: 10s
+      timeout: 10s
+      retries: 3
     build:
       context: .
       dockerfile: Dockerfile
@@ -56,9 +56,9 @@ services:
       - /usr/local/lib/swarm/healthcheck.py
       - connected
       - '7447'
-      interval: 2s
-      timeout: 2s
-      retries: 15
+      interval: 10s
+      timeout: 10s
+      retries: 3
     depends_on:
       router:
         condition: service_healthy
@@ -93,9 +93,9 @@ services:
       - /usr/local/lib/swarm/healthcheck.py
       - connected
       - '7447'
-      interval: 2s
-      timeout: 2s
-      retries: 15
+      interval: 10s
+      timeout: 10s
+      retries: 3
     depends_on:
       world:
         condition: service_started
@@ -133,9 +133,9 @@ services:
       - /usr/local/lib/swarm/healthcheck.py
       - connected
       - '7447'
-      interval: 2s
-      timeout: 2s
-      retries: 15
+      interval: 10s
+      timeout: 10s
+      retries: 3
     depends_on:
       router:
         condition: service_healthy
@@ -166,9 +166,9 @@ services:
       - /usr/local/lib/swarm/healthcheck.py
       - connected
       - '7447'
-      interval: 2s
-      timeout: 2s
-      retries: 15
+      interval: 10s
+      timeout: 10s
+      retries: 3
     depends_on:
       router:
         condition: service_healthy
@@ -201,9 +201,9 @@ services:
       - /usr/local/lib/swarm/healthcheck.py
       - connected
       - '7447'
-      interval: 2s
-      timeout: 2s
-      retries: 15
+      interval: 10s
+      timeout: 10s
+      retries: 3
     depends_on:
       router:
         condition: service_healthy
@@ -236,9 +236,9 @@ services:
       - /usr/local/lib/swarm/healthcheck.py
       - connected
       - '7447'
-      interval: 2s
-      timeout: 2s
-      retries: 15
+      interval: 10s
+      timeout: 10s
+      retries: 3
     depends_on:
       router:
         condition: service_healthy
@@ -271,9 +271,9 @@ services:
       - /usr/local/lib/swarm/healthcheck.py
       - connected
       - '7447'
-      interval: 2s
-      timeout: 2s
-      retries: 15
+      interval: 10s
+      timeout: 10s
+      retries: 3
     depends_on:
       router:
         condition: service_healthy

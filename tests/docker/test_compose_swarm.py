@@ -23,9 +23,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from integration.simrun import ATTEMPTS, world_stall
 from repo_scripts import load_script
 
-pytestmark = [pytest.mark.docker, pytest.mark.timeout(600)]
+# A swarm whose world stalled is brought up again, as simrun.run_sim repeats a sim run.
+pytestmark = [pytest.mark.docker, pytest.mark.timeout(900)]
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 STEADY_RECORD_S = 40.0
@@ -89,6 +91,15 @@ def figures(name: str, values: dict[str, Any]) -> None:
     print(f"\ncompose swarm {name}: {json.dumps(values)}", flush=True)
 
 
+def timing(metrics: dict[str, Any]) -> dict[str, Any]:
+    """How well a recording kept time: the world's longest wait and the agents' late ticks."""
+    loop = metrics["loop"]
+    return {
+        "world_max_gap_s": metrics["summary"]["world_max_gap_s"],
+        "late_ticks": f"{loop['deadline_misses']}/{loop['ticks']}",
+    }
+
+
 def compose_tool_or_skip(tool: str) -> None:
     """Whether `tool` (v2's `docker compose`, or 1.29's `docker-compose`) is installed; on CI
     both must be (deploy/ci_docker_setup.sh installs them)."""
@@ -111,108 +122,36 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
     monkeypatch.setenv("SWARM_COMPOSE", tool)
     project = f"swarmci{os.getpid()}{tool.count(' ')}"
     image = f"swarm-formation:{project}"
-    robots = compose.robot_names()
     t_start = time.monotonic()
     build_s = compose.build_image(image)
-    swarm = compose.Swarm(project, variables={"SWARM_IMAGE": image, "FORMATION": "circle"})
+    unusable = []
     try:
-        swarm.up()
-        swarm.wait_healthy(["router", "world", "leader", *robots])
-        up_s = time.monotonic() - t_start - build_s
-
-        steady = tmp_path / "steady"
-        swarm.record(STEADY_RECORD_S, steady)
-        m = json.loads((steady / "metrics.json").read_text())
-        health = swarm.health()
-        figures(
-            "steady",
-            {
-                "compose": " ".join(swarm.command),
-                "build_s": round(build_s, 1),
-                "up_s": round(up_s, 1),
-                "steady_max_error_m": m["summary"]["steady_max_error_m"],
-                "health": health,
-            },
-        )
-        assert m["robots"] == len(robots) and m["formation"] == "circle"
-        assert m["summary"]["steady_max_error_m"] <= 0.02, m["summary"]
-        assert m["summary"]["collisions"] == 0
-        assert all(health[s] == "healthy" for s in ["router", "world", "leader", *robots]), health
-
-        killed_robot = rearmost_uninformed(steady / "trace.csv", robots)
-        swarm.set_formation(MOVING)
-        killed = tmp_path / "kill"
-        swarm.record(KILL_RECORD_S, killed, detach=True)
-        recorder = swarm.containers()["recorder"]["Id"]
-        # The recorder records from the moment its Zenoh link is up and it has heard every
-        # member alive; the trace's own clock says afterwards where the kill fell.
-        deadline = time.monotonic() + 60
-        probe = ["docker", "exec", recorder, "python", compose.HEALTHCHECK, "connected", "7447"]
-        while subprocess.run(probe, capture_output=True, check=False).returncode != 0:
-            assert time.monotonic() < deadline, "the recorder never reached the router"
-            time.sleep(0.5)
-        time.sleep(KILL_AFTER_S)  # a margin only: where the kill fell is checked on the trace
-        agent = swarm.containers()[killed_robot]["Id"]
-        t_kill = time.time()
-        subprocess.run(["docker", "kill", agent], check=True, capture_output=True)
-        t_killed = time.time()
-        subprocess.run(
-            ["docker", "wait", recorder],
-            check=True,
-            capture_output=True,
-            timeout=KILL_RECORD_S + 60,
-        )
-        compose.give_back(killed)
-        after_kill = swarm.health()
-        assert after_kill[killed_robot] == "exited", after_kill  # and not restarted
-        assert all(after_kill[r] == "healthy" for r in robots if r != killed_robot), after_kill
-
-        km = json.loads((killed / "metrics.json").read_text())
-        t, col = read_trace(killed / "trace.csv")
-        at = t_kill - km["started_at"]
-        assert 2.0 <= at <= t[-1] - KEEP_FORMATION_AFTER_S - 2.0, f"kill at {at:.1f} s"
-        v, w = col[f"{killed_robot}_applied_v"], col[f"{killed_robot}_applied_w"]
-        before = (t > at - 1.0) & (t < at)
-        assert np.abs(v[before]).min() > 0.02, "the robot was not moving when it was killed"
-        moving = np.flatnonzero((np.abs(v) > 0) | (np.abs(w) > 0))
-        assert moving[-1] + 1 < len(t), "the killed robot never stopped"
-        stopped_at = t[moving[-1] + 1]
-        # The agent's last command: where the commanded (v, w) last changed. The agent was
-        # alive when it sent it, so the world's zero is at most this long after the death:
-        # a bound that the time the `docker kill` call takes on a busy machine cannot move.
-        cv, cw = col[f"{killed_robot}_v"], col[f"{killed_robot}_w"]
-        changed = np.flatnonzero((np.diff(cv) != 0) | (np.diff(cw) != 0))
-        last_command = t[changed[-1] + 1] - TRUTH_PERIOD_S
-        assert last_command <= t_killed - km["started_at"], "it commanded after the kill"
-        stop_bound = stopped_at - last_command
-        rest = t >= stopped_at
-        x, y = col[f"{killed_robot}_x"][rest], col[f"{killed_robot}_y"][rest]
-        survivors = [r for r in robots if r != killed_robot]
-        judged = t >= at + KEEP_FORMATION_AFTER_S
-        survivors_max = max(float(col[f"{r}_error"][judged].max()) for r in survivors)
-        figures(
-            "kill",
-            {
-                "stop_after_last_command_s": round(stop_bound, 3),
-                "stop_after_kill_call_s": round(stopped_at - at, 3),
-                "docker_kill_call_s": round(t_killed - t_kill, 3),
-                "survivors_max_error_m": round(survivors_max, 4),
-                "kill_at_s": round(at, 2),
-                "killed": killed_robot,
-            },
-        )
-        assert stop_bound <= STOP_WITHIN_S
-        assert np.hypot(x - x[0], y - y[0]).max() < 1e-6  # at rest, not creeping
-        # Each survivor's worst error and when, for the post-mortem of a failure.
-        worst = {
-            r: (
-                round(float(col[f"{r}_error"][judged].max()), 3),
-                round(float(t[judged][np.argmax(col[f"{r}_error"][judged])]), 2),
+        for attempt in range(1, ATTEMPTS + 1):
+            why = bring_up_record_kill_and_take_down(
+                compose.Swarm(project, variables={"SWARM_IMAGE": image, "FORMATION": "circle"}),
+                tmp_path / f"attempt{attempt}",
+                build_s,
+                t_start,
             )
-            for r in survivors
-        }
-        assert survivors_max <= 0.05, f"kill at {at:.2f} s; worst (m, s): {worst}; {killed}"
-        assert km["summary"]["collisions"] == 0
+            if why is None:
+                return
+            figures("not judged", {"attempt": attempt, "why": why})
+            unusable.append(why)
+    finally:
+        subprocess.run(["docker", "rmi", image], check=False, capture_output=True)
+        compose.prune_build_stage()
+    raise AssertionError(
+        f"none of {ATTEMPTS} swarms could be measured ({'; '.join(unusable)}): "
+        "the machine is too busy"
+    )
+
+
+def bring_up_record_kill_and_take_down(
+    swarm: Any, out: Path, build_s: float, t_start: float
+) -> str | None:
+    """One swarm's whole life, its checks asserted; or why its runs could not be judged."""
+    try:
+        why = bring_up_record_and_kill(swarm, out, build_s)
     finally:
         # Only this project's volumes: another stack on the same daemon is not a leftover.
         mounted = swarm.mounted_volumes()
@@ -222,9 +161,117 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
         left = swarm.leftovers()
         existing = set(compose.run(["docker", "volume", "ls", "-q"]).split())
         left["volumes"] = sorted(set(left["volumes"]) | (mounted & existing))
-        subprocess.run(["docker", "rmi", image], check=False, capture_output=True)
-        compose.prune_build_stage()
         figures(
             "down", {"down_s": round(down_s, 1), "test_s": round(time.monotonic() - t_start, 1)}
         )
     assert left == {"containers": [], "networks": [], "volumes": []}, left
+    return why
+
+
+def bring_up_record_and_kill(swarm: Any, out: Path, build_s: float) -> str | None:
+    robots = compose.robot_names()
+    t_up = time.monotonic()
+    swarm.up()
+    swarm.wait_healthy(["router", "world", "leader", *robots])
+    up_s = time.monotonic() - t_up
+
+    steady = out / "steady"
+    swarm.record(STEADY_RECORD_S, steady)
+    m = json.loads((steady / "metrics.json").read_text())
+    health = swarm.health()
+    figures(
+        "steady",
+        {
+            "compose": " ".join(swarm.command),
+            "build_s": round(build_s, 1),
+            "up_s": round(up_s, 1),
+            "steady_max_error_m": m["summary"]["steady_max_error_m"],
+            **timing(m),
+            "health": health,
+        },
+    )
+    if stalled := world_stall(m):
+        return f"steady: {stalled}"
+    assert m["robots"] == len(robots) and m["formation"] == "circle"
+    assert m["summary"]["steady_max_error_m"] <= 0.02, m["summary"]
+    assert m["summary"]["collisions"] == 0
+    assert all(health[s] == "healthy" for s in ["router", "world", "leader", *robots]), health
+
+    killed_robot = rearmost_uninformed(steady / "trace.csv", robots)
+    swarm.set_formation(MOVING)
+    killed = out / "kill"
+    swarm.record(KILL_RECORD_S, killed, detach=True)
+    recorder = swarm.containers()["recorder"]["Id"]
+    # The recorder records from the moment its Zenoh link is up and it has heard every
+    # member alive; the trace's own clock says afterwards where the kill fell.
+    deadline = time.monotonic() + 60
+    probe = ["docker", "exec", recorder, "python", compose.HEALTHCHECK, "connected", "7447"]
+    while subprocess.run(probe, capture_output=True, check=False).returncode != 0:
+        assert time.monotonic() < deadline, "the recorder never reached the router"
+        time.sleep(0.5)
+    time.sleep(KILL_AFTER_S)  # a margin only: where the kill fell is checked on the trace
+    agent = swarm.containers()[killed_robot]["Id"]
+    t_kill = time.time()
+    subprocess.run(["docker", "kill", agent], check=True, capture_output=True)
+    t_killed = time.time()
+    subprocess.run(
+        ["docker", "wait", recorder],
+        check=True,
+        capture_output=True,
+        timeout=KILL_RECORD_S + 60,
+    )
+    compose.give_back(killed)
+    after_kill = swarm.health()
+    assert after_kill[killed_robot] == "exited", after_kill  # and not restarted
+    assert all(after_kill[r] == "healthy" for r in robots if r != killed_robot), after_kill
+
+    km = json.loads((killed / "metrics.json").read_text())
+    if stalled := world_stall(km):
+        return f"kill: {stalled}"
+    t, col = read_trace(killed / "trace.csv")
+    at = t_kill - km["started_at"]
+    assert 2.0 <= at <= t[-1] - KEEP_FORMATION_AFTER_S - 2.0, f"kill at {at:.1f} s"
+    v, w = col[f"{killed_robot}_applied_v"], col[f"{killed_robot}_applied_w"]
+    before = (t > at - 1.0) & (t < at)
+    assert np.abs(v[before]).min() > 0.02, "the robot was not moving when it was killed"
+    moving = np.flatnonzero((np.abs(v) > 0) | (np.abs(w) > 0))
+    assert moving[-1] + 1 < len(t), "the killed robot never stopped"
+    stopped_at = t[moving[-1] + 1]
+    # The agent's last command: where the commanded (v, w) last changed. The agent was
+    # alive when it sent it, so the world's zero is at most this long after the death:
+    # a bound that the time the `docker kill` call takes on a busy machine cannot move.
+    cv, cw = col[f"{killed_robot}_v"], col[f"{killed_robot}_w"]
+    changed = np.flatnonzero((np.diff(cv) != 0) | (np.diff(cw) != 0))
+    last_command = t[changed[-1] + 1] - TRUTH_PERIOD_S
+    assert last_command <= t_killed - km["started_at"], "it commanded after the kill"
+    stop_bound = stopped_at - last_command
+    rest = t >= stopped_at
+    x, y = col[f"{killed_robot}_x"][rest], col[f"{killed_robot}_y"][rest]
+    survivors = [r for r in robots if r != killed_robot]
+    judged = t >= at + KEEP_FORMATION_AFTER_S
+    survivors_max = max(float(col[f"{r}_error"][judged].max()) for r in survivors)
+    figures(
+        "kill",
+        {
+            "stop_after_last_command_s": round(stop_bound, 3),
+            "stop_after_kill_call_s": round(stopped_at - at, 3),
+            "docker_kill_call_s": round(t_killed - t_kill, 3),
+            "survivors_max_error_m": round(survivors_max, 4),
+            "kill_at_s": round(at, 2),
+            "killed": killed_robot,
+            **timing(km),
+        },
+    )
+    assert stop_bound <= STOP_WITHIN_S
+    assert np.hypot(x - x[0], y - y[0]).max() < 1e-6  # at rest, not creeping
+    # Each survivor's worst error and when, for the post-mortem of a failure.
+    worst = {
+        r: (
+            round(float(col[f"{r}_error"][judged].max()), 3),
+            round(float(t[judged][np.argmax(col[f"{r}_error"][judged])]), 2),
+        )
+        for r in survivors
+    }
+    assert survivors_max <= 0.05, f"kill at {at:.2f} s; worst (m, s): {worst}; {killed}"
+    assert km["summary"]["collisions"] == 0
+    return None

@@ -48,11 +48,7 @@ def run_sim(
             assert problem is not None, res.stderr[-3000:]
             unusable.append(problem)
             continue
-        gap = metrics["summary"]["world_max_gap_s"]
-        if gap is not None and gap > WORLD_STALL_LIMIT_S:
-            unusable.append(f"the world waited {gap:.2f} s between ground-truth samples")
-            continue
-        why = premise(metrics, out) if premise is not None else None
+        why = world_stall(metrics) or (premise(metrics, out) if premise is not None else None)
         if why is None:
             return metrics
         unusable.append(why)
@@ -60,6 +56,14 @@ def run_sim(
         f"none of {ATTEMPTS} runs could measure the controller ({'; '.join(unusable)}): "
         "the machine is too busy"
     )
+
+
+def world_stall(metrics: dict[str, Any]) -> str | None:
+    """How long the world of a run stalled, when that was too long to judge the controller."""
+    gap = metrics["summary"]["world_max_gap_s"]
+    if gap is not None and gap > WORLD_STALL_LIMIT_S:
+        return f"the world waited {gap:.2f} s between ground-truth samples"
+    return None
 
 
 def read_trace(path: Path) -> tuple[Any, dict[str, Any]]:
