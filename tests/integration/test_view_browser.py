@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import bisect
+import contextlib
+import json
 import math
 import os
 import shutil
@@ -21,7 +23,10 @@ from observe_helpers import (
     process_running,
     sim_bus_port,
 )
+from simrun import WORLD_STALL_LIMIT_S
 
+from sim.processes import CONTROL_NICE
+from sim.report import coverage_problem
 from swarm.protocol import Truth, decode
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -71,6 +76,21 @@ def stop(proc: subprocess.Popen[Any]) -> None:
             proc.wait()
 
 
+def sim_niceness() -> int:
+    """Puts this thread, and whatever it starts from now on (the view, the browser, the replayed
+    bus), at the niceness `swarm sim` gives its own processes, and returns the niceness it had.
+
+    Only root may raise priority. Without it the sim's processes stay where they started, and
+    a user's view and browser share the machine with the sim as equals; this makes root (CI)
+    the same. Left at 0 against nine processes at nice -10 on two cores, the browser drew 16
+    frames in 2 s, or the page's robots stood still for a minute while the sim moved them.
+    """
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    with contextlib.suppress(PermissionError):
+        os.setpriority(os.PRIO_PROCESS, 0, before + CONTROL_NICE)
+    return before
+
+
 def page_robots(page: Any) -> dict[str, dict[str, Any]]:
     robots: dict[str, dict[str, Any]] = page.evaluate("() => window.swarmView.robots")
     return robots
@@ -97,6 +117,7 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
         stderr=subprocess.PIPE,
         text=True,
     )
+    niceness = sim_niceness()  # after the sim, whose processes lower their own from ours
     procs: list[subprocess.Popen[Any]] = []
     truth: list[tuple[float, dict[str, tuple[float, float, float]]]] = []
     lock = threading.Lock()
@@ -132,18 +153,25 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
                 timeout=60_000,
             )
             later = page_robots(page)
+            newest = max(r["pose_stamp"] for r in later.values())
+            wait_until(
+                lambda: bool(truth) and truth[-1][0] >= newest, 10, "the truth listener to catch up"
+            )
             with lock:
                 stamps = [s for s, _ in truth]
                 samples = list(truth)
             for name, r in later.items():
                 k = bisect.bisect_left(stamps, r["pose_stamp"])
-                near = min(
-                    (samples[i] for i in (k - 1, k) if 0 <= i < len(samples)),
-                    key=lambda s: abs(s[0] - r["pose_stamp"]),
-                )
-                assert abs(near[0] - r["pose_stamp"]) < 0.02
-                x, y, _ = near[1][name]
-                assert math.hypot(r["x"] - x, r["y"] - y) < 0.02, (name, r, near)
+                assert 0 < k < len(samples), (name, r["pose_stamp"], stamps[0])
+                (t0, before), (t1, after) = samples[k - 1], samples[k]
+                # The world's truth on either side of the pose's stamp, interpolated: a busy
+                # world's samples come late now and then, and at the robots' 0.21 m/s at most a
+                # straight line across a gap under the sim tests' stall limit is within 1 mm.
+                assert t1 - t0 < WORLD_STALL_LIMIT_S, (name, t0, t1)
+                a = (r["pose_stamp"] - t0) / (t1 - t0)
+                x = before[name][0] + a * (after[name][0] - before[name][0])
+                y = before[name][1] + a * (after[name][1] - before[name][1])
+                assert math.hypot(r["x"] - x, r["y"] - y) < 0.02, (name, r, x, y)
 
             # The sim SIGKILLs tb3_2's agent: its badge turns within a second of its death.
             wait_until(lambda: not process_running(agent), 60, "the sim to kill tb3_2's agent")
@@ -163,7 +191,11 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
             page.screenshot(path=shot or str(tmp_path / "view.png"))
 
             # Run ends; the recording is replayed on a bus that then goes away and comes back.
-            assert sim.wait(180) == 0, sim.stderr.read() if sim.stderr else ""
+            # The sim exits 1 when its trace missed too much of the run to judge the control,
+            # which is no concern of the view's; anything else is.
+            if sim.wait(180) != 0:
+                metrics = json.loads((run / "metrics.json").read_text())
+                assert coverage_problem(metrics), sim.stderr.read() if sim.stderr else ""
             assert (run / "run.mcap").stat().st_size > 10_000
             listener.close()
             listener = None
@@ -204,4 +236,5 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
         for p in reversed(procs):
             stop(p)
         stop(sim)
+        os.setpriority(os.PRIO_PROCESS, 0, niceness)
     assert shutil.which("chromium") or Path(CHROMIUM).exists()
