@@ -82,8 +82,8 @@ COMMAND_TIMEOUT_S = 0.3
 # the container's own /proc/net/tcp; no Zenoh session is opened, so it costs ~20 ms).
 HEALTHCHECK = "/usr/local/lib/swarm/healthcheck.py"
 # Each check is a `docker exec`, and the engine's work around it costs more than the check:
-# every 2 s in seven containers, half a core of a two-core machine. A loaded machine makes
-# it slow, not wrong, hence the long timeout (deploy/README.md, "Health").
+# one every 2 s in seven containers takes half a core of a two-core machine. A loaded
+# machine makes a check slow, not wrong, hence the long timeout (deploy/README.md, "Health").
 HEALTH_TIMING = {"interval": "10s", "timeout": "10s", "retries": 3}
 
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from integration.simrun import ATTEMPTS, world_stall
+from integration.simrun import ATTEMPTS, timing, world_stall
 from repo_scripts import load_script
 
 # A swarm whose world stalled is brought up again, as simrun.run_sim repeats a sim run.
@@ -91,15 +91,6 @@ def figures(name: str, values: dict[str, Any]) -> None:
     print(f"\ncompose swarm {name}: {json.dumps(values)}", flush=True)
 
 
-def timing(metrics: dict[str, Any]) -> dict[str, Any]:
-    """How well a recording kept time: the world's longest wait and the agents' late ticks."""
-    loop = metrics["loop"]
-    return {
-        "world_max_gap_s": metrics["summary"]["world_max_gap_s"],
-        "late_ticks": f"{loop['deadline_misses']}/{loop['ticks']}",
-    }
-
-
 def compose_tool_or_skip(tool: str) -> None:
     """Whether `tool` (v2's `docker compose`, or 1.29's `docker-compose`) is installed; on CI
     both must be (deploy/ci_docker_setup.sh installs them)."""
@@ -124,7 +115,7 @@ def test_compose_swarm_holds_the_circle_stops_a_killed_robot_and_leaves_nothing(
     image = f"swarm-formation:{project}"
     t_start = time.monotonic()
     build_s = compose.build_image(image)
-    unusable = []
+    unusable: list[str] = []
     try:
         for attempt in range(1, ATTEMPTS + 1):
             why = bring_up_record_kill_and_take_down(
@@ -169,6 +160,8 @@ def bring_up_record_kill_and_take_down(
 
 
 def bring_up_record_and_kill(swarm: Any, out: Path, build_s: float) -> str | None:
+    """Up, 40 s on the circle, a kill on the moving circle; None when every check held, or why
+    the recordings could not judge it. `swarm` is a deploy/compose.py Swarm (loaded by path)."""
     robots = compose.robot_names()
     t_up = time.monotonic()
     swarm.up()
@@ -186,16 +179,16 @@ def bring_up_record_and_kill(swarm: Any, out: Path, build_s: float) -> str | Non
             "build_s": round(build_s, 1),
             "up_s": round(up_s, 1),
             "steady_max_error_m": m["summary"]["steady_max_error_m"],
-            **timing(m),
+            "timing": timing(m),
             "health": health,
         },
     )
+    assert m["robots"] == len(robots) and m["formation"] == "circle"
+    assert all(health[s] == "healthy" for s in ["router", "world", "leader", *robots]), health
     if stalled := world_stall(m):
         return f"steady: {stalled}"
-    assert m["robots"] == len(robots) and m["formation"] == "circle"
-    assert m["summary"]["steady_max_error_m"] <= 0.02, m["summary"]
+    assert m["summary"]["steady_max_error_m"] <= 0.02, (m["summary"], timing(m))
     assert m["summary"]["collisions"] == 0
-    assert all(health[s] == "healthy" for s in ["router", "world", "leader", *robots]), health
 
     killed_robot = rearmost_uninformed(steady / "trace.csv", robots)
     swarm.set_formation(MOVING)
@@ -259,7 +252,7 @@ def bring_up_record_and_kill(swarm: Any, out: Path, build_s: float) -> str | Non
             "survivors_max_error_m": round(survivors_max, 4),
             "kill_at_s": round(at, 2),
             "killed": killed_robot,
-            **timing(km),
+            "timing": timing(km),
         },
     )
     assert stop_bound <= STOP_WITHIN_S
@@ -272,6 +265,8 @@ def bring_up_record_and_kill(swarm: Any, out: Path, build_s: float) -> str | Non
         )
         for r in survivors
     }
-    assert survivors_max <= 0.05, f"kill at {at:.2f} s; worst (m, s): {worst}; {killed}"
+    assert survivors_max <= 0.05, (
+        f"kill at {at:.2f} s; worst (m, s): {worst}; {timing(km)}; {killed}"
+    )
     assert km["summary"]["collisions"] == 0
     return None

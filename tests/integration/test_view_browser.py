@@ -76,19 +76,18 @@ def stop(proc: subprocess.Popen[Any]) -> None:
             proc.wait()
 
 
-def sim_niceness() -> int:
+def to_sim_niceness(ours: int) -> None:
     """Puts this thread, and whatever it starts from now on (the view, the browser, the replayed
-    bus), at the niceness `swarm sim` gives its own processes, and returns the niceness it had.
+    bus), at the niceness `swarm sim` gives its own processes.
 
     Only root may raise priority. Without it the sim's processes stay where they started, and
-    a user's view and browser share the machine with the sim as equals; this makes root (CI)
-    the same. Left at 0 against nine processes at nice -10 on two cores, the browser drew 16
-    frames in 2 s, or the page's robots stood still for a minute while the sim moved them.
+    a user's view and browser share the machine with them as equals; this puts the view and the
+    browser on the sim's level as root too. Left at 0 against nine processes at nice -10 on two
+    cores, the browser drew 16 frames in 2 s, or the page's robots stood still for a minute
+    while the sim moved them.
     """
-    before = os.getpriority(os.PRIO_PROCESS, 0)
     with contextlib.suppress(PermissionError):
-        os.setpriority(os.PRIO_PROCESS, 0, before + CONTROL_NICE)
-    return before
+        os.setpriority(os.PRIO_PROCESS, 0, ours + CONTROL_NICE)
 
 
 def page_robots(page: Any) -> dict[str, dict[str, Any]]:
@@ -117,7 +116,7 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
         stderr=subprocess.PIPE,
         text=True,
     )
-    niceness = sim_niceness()  # after the sim, whose processes lower their own from ours
+    niceness = os.getpriority(os.PRIO_PROCESS, 0)
     procs: list[subprocess.Popen[Any]] = []
     truth: list[tuple[float, dict[str, tuple[float, float, float]]]] = []
     lock = threading.Lock()
@@ -136,6 +135,9 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
         agent_of = lambda: find_processes(str(run / "swarm.toml"), "agent", "tb3_2")  # noqa: E731
         wait_until(lambda: bool(agent_of()), 60, "tb3_2's agent to start")
         [agent] = agent_of()
+        # After the sim (its processes lower their niceness from their parent's) and the
+        # listener (its Zenoh threads may be the first of this process, and outlive the test).
+        to_sim_niceness(niceness)
         view, url = start_view(run / "swarm.toml", port)
         procs.append(view)
         with playwright_api.sync_playwright() as pw:
@@ -163,14 +165,14 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
             for name, r in later.items():
                 k = bisect.bisect_left(stamps, r["pose_stamp"])
                 assert 0 < k < len(samples), (name, r["pose_stamp"], stamps[0])
-                (t0, before), (t1, after) = samples[k - 1], samples[k]
+                (t0, lo), (t1, hi) = samples[k - 1], samples[k]
                 # The world's truth on either side of the pose's stamp, interpolated: a busy
                 # world's samples come late now and then, and at the robots' 0.21 m/s at most a
-                # straight line across a gap under the sim tests' stall limit is within 1 mm.
-                assert t1 - t0 < WORLD_STALL_LIMIT_S, (name, t0, t1)
+                # straight line across a gap the sim tests accept stays well inside 2 cm.
+                assert t1 - t0 <= WORLD_STALL_LIMIT_S, (name, t0, t1)
                 a = (r["pose_stamp"] - t0) / (t1 - t0)
-                x = before[name][0] + a * (after[name][0] - before[name][0])
-                y = before[name][1] + a * (after[name][1] - before[name][1])
+                x = lo[name][0] + a * (hi[name][0] - lo[name][0])
+                y = lo[name][1] + a * (hi[name][1] - lo[name][1])
                 assert math.hypot(r["x"] - x, r["y"] - y) < 0.02, (name, r, x, y)
 
             # The sim SIGKILLs tb3_2's agent: its badge turns within a second of its death.
@@ -193,9 +195,11 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
             # Run ends; the recording is replayed on a bus that then goes away and comes back.
             # The sim exits 1 when its trace missed too much of the run to judge the control,
             # which is no concern of the view's; anything else is.
-            if sim.wait(180) != 0:
-                metrics = json.loads((run / "metrics.json").read_text())
-                assert coverage_problem(metrics), sim.stderr.read() if sim.stderr else ""
+            code = sim.wait(180)
+            if code != 0:
+                written = run / "metrics.json"
+                short = written.exists() and coverage_problem(json.loads(written.read_text()))
+                assert code == 1 and short, sim.stderr.read() if sim.stderr else ""
             assert (run / "run.mcap").stat().st_size > 10_000
             listener.close()
             listener = None
