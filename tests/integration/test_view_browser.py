@@ -83,8 +83,7 @@ def to_sim_niceness(ours: int) -> None:
     Only root may raise priority. Without it the sim's processes stay where they started, and
     a user's view and browser share the machine with them as equals; this puts the view and the
     browser on the sim's level as root too. Left at 0 against nine processes at nice -10 on two
-    cores, the browser drew 16 frames in 2 s, or the page's robots stood still for a minute
-    while the sim moved them.
+    cores, they get too little of the machine to draw the page or keep up (docs/testing.md).
     """
     with contextlib.suppress(PermissionError):
         os.setpriority(os.PRIO_PROCESS, 0, ours + CONTROL_NICE)
