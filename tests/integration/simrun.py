@@ -66,6 +66,18 @@ def world_stall(metrics: dict[str, Any]) -> str | None:
     return None
 
 
+LATE_TICKS_LIMIT = 0.02
+
+
+def kept_rate(metrics: dict[str, Any], out: Path) -> str | None:
+    """A premise for an accuracy figure: the agents kept their control rate. Late ticks make
+    the robots lag a moving reference; a quiet run of the rotating circle has none."""
+    loop = metrics["loop"]
+    if loop["deadline_misses"] > LATE_TICKS_LIMIT * loop["ticks"]:
+        return f"{loop['deadline_misses']} of {loop['ticks']} agent ticks came late"
+    return None
+
+
 def read_trace(path: Path) -> tuple[Any, dict[str, Any]]:
     """trace.csv as its time column and every column by name (numpy arrays)."""
     import numpy as np

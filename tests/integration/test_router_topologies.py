@@ -13,6 +13,7 @@ all of them (asserted too).
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import socket
 import subprocess
@@ -181,7 +182,8 @@ def test_unlinked_routers_do_not_relay(routers: Routers) -> None:
 
     async def main() -> None:
         a1, a2, b1 = (
-            await open_bus(BusProfile.local(pa)),
+            # Lossless: the burst below must all reach router A, whatever the load.
+            await open_bus(dataclasses.replace(BusProfile.local(pa), lossless=True)),
             await open_bus(BusProfile.local(pa)),
             await open_bus(BusProfile.local(pb)),
         )
@@ -200,6 +202,7 @@ def test_unlinked_routers_do_not_relay(routers: Routers) -> None:
             target = len(on_a) + 10
             for _ in range(10):
                 a1.put("swarm/lab/state/tb3_1", b"x")
+            deadline = time.monotonic() + 15
             while len(on_a) < target:
                 assert time.monotonic() < deadline
                 await asyncio.sleep(0.02)

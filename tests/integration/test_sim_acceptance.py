@@ -11,7 +11,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from simrun import ATTEMPTS, assert_contract, config_without_safety, run_sim, timing
+from simrun import (
+    ATTEMPTS,
+    assert_contract,
+    config_without_safety,
+    kept_rate,
+    run_sim,
+    timing,
+)
 
 # run_sim repeats a run whose world lost real time (up to ATTEMPTS x its 240 s limit).
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(ATTEMPTS * 240 + 60)]
@@ -76,7 +83,7 @@ def test_serial_emulated_opencrs_meet_the_foundation_accuracy(tmp_path: Path) ->
 
 
 def test_rotating_circle_tracks_within_3cm(tmp_path: Path) -> None:
-    m = run_sim(tmp_path, "--formation", "rotating-circle", "--duration", "60")
+    m = run_sim(tmp_path, "--formation", "rotating-circle", "--duration", "60", premise=kept_rate)
     assert m["summary"]["steady_max_error_m"] <= 0.03, timing(m)
 
 
