@@ -11,6 +11,8 @@ import shutil
 import subprocess
 import sys
 import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +40,7 @@ if not Path(CHROMIUM).exists():
     )
 
 KILL_AT_S = 20.0
+RUN_S = 40
 ROBOTS_JS = "() => Object.values(window.swarmView.robots).filter(r => r.x !== null).length"
 
 
@@ -94,8 +97,19 @@ def page_robots(page: Any) -> dict[str, dict[str, Any]]:
     return robots
 
 
+def page_wait(
+    page: Any, js: str, timeout_s: float, what: str, state: Callable[[], str], arg: Any = None
+) -> None:
+    """`wait_for_function`, failing with what the page and the run were doing by then."""
+    try:
+        page.wait_for_function(js, arg=arg, timeout=timeout_s * 1000)
+    except playwright_api.TimeoutError as e:
+        raise AssertionError(f"waited {timeout_s:g} s for {what}: {state()}") from e
+
+
 def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) -> None:
     run = tmp_path / "run"
+    started = time.monotonic()
     sim = subprocess.Popen(
         swarm(
             "sim",
@@ -104,7 +118,7 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
             "--formation",
             "f4-rotating-circle",
             "--duration",
-            "30",
+            str(RUN_S),
             "--out",
             str(run),
             "--no-live",
@@ -131,27 +145,62 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
         port = sim_bus_port(run)
         assert port is not None, sim.stderr.read() if sim.stderr else ""
         listener = BusListener(port, "swarm/default/sim/truth", on_truth)
-        agent_of = lambda: find_processes(str(run / "swarm.toml"), "agent", "tb3_2")  # noqa: E731
-        wait_until(lambda: bool(agent_of()), 60, "tb3_2's agent to start")
-        [agent] = agent_of()
         # After the sim (its processes lower their niceness from their parent's) and the
         # listener (its Zenoh threads may be the first of this process, and outlive the test).
         to_sim_niceness(niceness)
-        view, url = start_view(run / "swarm.toml", port)
-        procs.append(view)
         with playwright_api.sync_playwright() as pw:
+            # The browser starts while the sim does: the robots move only for the run's
+            # length, and the page must see them move.
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
             page = browser.new_page(viewport={"width": 1400, "height": 900})
+            agent_of = lambda: find_processes(str(run / "swarm.toml"), "agent", "tb3_2")  # noqa: E731
+            wait_until(lambda: bool(agent_of()), 60, "tb3_2's agent to start")
+            [agent] = agent_of()
+            view, url = start_view(run / "swarm.toml", port)
+            procs.append(view)
             page.goto(url)
-            page.wait_for_function(f"({ROBOTS_JS})() === 4", timeout=60_000)
+
+            moved_since: list[int] = []  # where in `truth` the page's first poses fell
+
+            def state() -> str:
+                with lock:
+                    newest_truth = truth[-1][0] if truth else None
+                    since = truth[moved_since[0] :] if moved_since else []
+                moved = max(
+                    (
+                        math.dist(later[n][:2], since[0][1][n][:2])
+                        for _, later in since
+                        for n in later
+                        if n in since[0][1]
+                    ),
+                    default=0.0,
+                )
+                page_state = page.evaluate(
+                    """() => ({connected: window.swarmView.connected,
+                        snapshots: window.swarmView.snapshots, busAge: window.swarmView.busAge,
+                        robots: window.swarmView.robots})"""
+                )
+                return (
+                    f"{time.monotonic() - started:.1f} s after the sim started, sim exit code "
+                    f"{sim.poll()}, newest truth {newest_truth}, now {time.time():.3f}, "
+                    f"the world moved a robot {moved:.3f} m since the page's first poses, "
+                    f"page {page_state}"
+                )
+
+            page_wait(page, f"({ROBOTS_JS})() === 4", 60, "four robots on the page", state)
 
             # Positions: each robot where the world's truth had it at that pose's stamp.
             first = page_robots(page)
-            page.wait_for_function(
+            with lock:
+                moved_since.append(max(len(truth) - 1, 0))
+            page_wait(
+                page,
                 """(first) => Object.values(window.swarmView.robots).some(r =>
                     Math.hypot(r.x - first[r.name].x, r.y - first[r.name].y) > 0.05)""",
+                60,
+                "a robot to move 5 cm on the page",
+                state,
                 arg=first,
-                timeout=60_000,
             )
             later = page_robots(page)
             newest = max(r["pose_stamp"] for r in later.values())
@@ -176,9 +225,12 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
 
             # The sim SIGKILLs tb3_2's agent: its badge turns within a second of its death.
             wait_until(lambda: not process_running(agent), 60, "the sim to kill tb3_2's agent")
-            page.wait_for_function(
+            page_wait(
+                page,
                 "() => document.querySelector('[data-robot=\"tb3_2\"]').dataset.alive === 'false'",
-                timeout=1000,
+                1,
+                "tb3_2's badge to turn dead",
+                state,
             )
             alive = page.evaluate(
                 "() => [...document.querySelectorAll('.badge')].map(b => b.dataset.alive)"
