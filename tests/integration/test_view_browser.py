@@ -160,19 +160,16 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
             procs.append(view)
             page.goto(url)
 
-            moved_since: list[int] = []  # where in `truth` the page's first poses fell
+            first: dict[str, dict[str, Any]] = {}  # the page's poses once it shows all four
 
             def state() -> str:
+                since_stamp = min((r["pose_stamp"] for r in first.values()), default=math.inf)
                 with lock:
                     newest_truth = truth[-1][0] if truth else None
-                    since = truth[moved_since[0] :] if moved_since else []
+                    since = [poses for stamp, poses in truth if stamp >= since_stamp]
+                start = since[0] if since else {}
                 moved = max(
-                    (
-                        math.dist(later[n][:2], since[0][1][n][:2])
-                        for _, later in since
-                        for n in later
-                        if n in since[0][1]
-                    ),
+                    (math.dist(p[n][:2], start[n][:2]) for p in since for n in p if n in start),
                     default=0.0,
                 )
                 page_state = page.evaluate(
@@ -191,8 +188,6 @@ def test_view_shows_the_sim_follows_deaths_and_survives_the_bus(tmp_path: Path) 
 
             # Positions: each robot where the world's truth had it at that pose's stamp.
             first = page_robots(page)
-            with lock:
-                moved_since.append(max(len(truth) - 1, 0))
             page_wait(
                 page,
                 """(first) => Object.values(window.swarmView.robots).some(r =>
