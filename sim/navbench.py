@@ -9,6 +9,10 @@ error and obstacle contacts. The potential field's figures shade its potential a
 where it reported being stuck. Writes OUT/navigation.md and a figure per scenario in
 OUT/navigation/ (figures need matplotlib, the `figures` extra). Target (issue 13): A* on a
 10 m x 10 m map at 5 cm in <= 50 ms, grid included.
+
+About 600 lines, on purpose in one file: it is one benchmark, read top to bottom as one
+(each planner's run draws its own figure and feeds the one report), and only its
+command in sim/cli.py imports it.
 """
 
 from __future__ import annotations

@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -31,6 +32,26 @@ from swarm.bus._profiles import BusProfile
 
 log = logging.getLogger(__name__)
 INBOX_LIMIT = 100_000
+
+# Zenoh closes the TCP link of a peer that vanished without a word (a robot off the WiFi,
+# a cut cable) with SO_LINGER set, so close() blocks its thread until the linger runs out
+# (eclipse-zenoh/zenoh#1101 and #2718; about 2 s in tests/netns). When that thread is the
+# only worker of Zenoh's "net" runtime, as it is by default, every other link of the
+# process stalls with it: a process in peer mode stops delivering to everyone, and every
+# robot stops for want of a pose. A second worker carries the other links meanwhile.
+DEFAULT_ZENOH_RUNTIME = "(net: (worker_threads: 2))"
+
+
+def use_two_net_workers() -> None:
+    """Ask for DEFAULT_ZENOH_RUNTIME unless the user set ZENOH_RUNTIME.
+
+    Zenoh reads the variable when the process's first session starts its runtimes, so this
+    runs on import, before any session of this process can open.
+    """
+    os.environ.setdefault("ZENOH_RUNTIME", DEFAULT_ZENOH_RUNTIME)
+
+
+use_two_net_workers()
 
 
 def zenoh_config(profile: BusProfile) -> zenoh.Config:

@@ -4,12 +4,17 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import json
+import os
+import subprocess
+import sys
 import threading
 import time
 
 import pytest
 
 from swarm.bus import BusProfile, open_bus
+from swarm.bus._zenoh import DEFAULT_ZENOH_RUNTIME
 
 pytestmark = pytest.mark.integration
 
@@ -160,3 +165,60 @@ def test_a_bus_delivering_on_demand_runs_handlers_only_when_drained(router_port:
         await b.close()
 
     asyncio.run(main())
+
+
+# A process that opens a bus and reports its ZENOH_RUNTIME and its Zenoh "net" threads,
+# once it has as many as argv[1] asks for or 10 s have passed. A worker names itself when
+# it first runs, so on a loaded machine a worker can still bear the process's name.
+_NET_THREADS = """
+import asyncio, json, os, sys, time
+from swarm.bus import BusProfile, open_bus
+def net_threads():
+    task = "/proc/self/task"
+    names = []
+    for t in os.listdir(task):
+        try:
+            names.append(open(f"{task}/{t}/comm").read().strip())
+        except OSError:
+            pass  # the thread ended meanwhile
+    return sorted(n for n in names if n.startswith("net-"))
+async def main():
+    bus = await open_bus(BusProfile(mode="peer", listen=("tcp/127.0.0.1:0",)))
+    deadline = time.monotonic() + 10
+    while len(net_threads()) < int(sys.argv[1]) and time.monotonic() < deadline:
+        await asyncio.sleep(0.05)
+    print(json.dumps([os.environ.get("ZENOH_RUNTIME"), net_threads()]))
+    await bus.close()
+asyncio.run(main())
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/task")
+@pytest.mark.parametrize(
+    ("user_setting", "expected_workers"),
+    [(None, 2), ("(net: (worker_threads: 3))", 3), ("(net: (worker_threads: 1))", 1)],
+)
+def test_a_bus_gives_zenohs_net_runtime_a_second_worker_unless_the_user_chose(
+    user_setting: str | None, expected_workers: int
+) -> None:
+    """A link to a vanished peer closes with SO_LINGER and blocks a net worker for seconds:
+    with a single one (Zenoh's default) the process stops delivering on every link.
+
+    Tokio names its blocking-pool threads like its workers (`net-N`, one counter), so the
+    set is compared exactly: a session this short has started no blocking thread. Without
+    the default, the first case waits its 10 s out and finds the one worker.
+    """
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if user_setting is not None:
+        env["ZENOH_RUNTIME"] = user_setting
+    out = subprocess.run(
+        [sys.executable, "-c", _NET_THREADS, str(expected_workers)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    setting, threads = json.loads(out.stdout.strip().splitlines()[-1])
+    assert setting == (user_setting or DEFAULT_ZENOH_RUNTIME)
+    assert threads == [f"net-{i}" for i in range(expected_workers)]

@@ -6,8 +6,12 @@ Theory of operation
 velocity of every robot, each with the observer time it arrived, plus two things the
 test asserts over a window rather than at an instant: the largest tracking error seen
 since `mark()`, and whether the robot's true velocity has been non-zero since it last
-stopped. `Feed` is the I/O shell: a thread that reads the observer's stdout into a view
-under a lock, and `wait_for` polls a condition on the view with a deadline.
+stopped. The longest gap between two ground-truth samples since `mark()` (the first one
+counted may start before the mark) tells apart a failure where the world stopped
+delivering, and the survivors stopped for want of a pose, from a control failure.
+
+`Feed` is the I/O shell: a thread that reads the observer's stdout into a view under a
+lock, and `wait_for` polls a condition on the view with a deadline.
 """
 
 from __future__ import annotations
@@ -45,6 +49,8 @@ class SwarmView:
     ready_at: float | None = None
     bad: int = 0
     last_t: float = -math.inf
+    truth_at: float | None = None
+    truth_gap_max: float = 0.0  # seconds, since the last mark()
 
     def robot(self, name: str) -> Seen:
         return self.robots.setdefault(name, Seen())
@@ -64,6 +70,9 @@ class SwarmView:
             r = self.robot(str(ev["src"]))
             r.status, r.status_at = dict(ev["fields"]), t
         elif kind == "truth":
+            if self.truth_at is not None:
+                self.truth_gap_max = max(self.truth_gap_max, t - self.truth_at)
+            self.truth_at = t
             for name, (v, w) in ev["vel"].items():
                 r = self.robot(name)
                 r.vel = (float(v), float(w))
@@ -75,6 +84,7 @@ class SwarmView:
             self.bad += 1
 
     def mark(self, names: Iterable[str]) -> None:
+        self.truth_gap_max = 0.0
         for n in names:
             self.robot(n).max_err = 0.0
 

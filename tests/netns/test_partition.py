@@ -189,6 +189,7 @@ def test_cut_link_stops_the_robot_others_go_on_and_it_rejoins(
             "in_formation": in_formation(v, OTHERS, TRACKING_M),
             "cut_stopped_since": v.robots[CUT].stopped_since,
             "cut_silent_s": v.last_t - v.robots[CUT].state_at,
+            "world_truth_gap_max_s": v.truth_gap_max,  # reported, for the diagnosis
         }
     )
     # The partition is real: nothing from the cut-off host reached the hub meanwhile.
