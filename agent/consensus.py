@@ -49,7 +49,9 @@ Cycles of the graph admit "twisted" equilibria of theta (headings 2 pi / n apart
 cycle), as any consensus with wrapped differences does; agents start from theta = 0 (see
 agent.formation.frame_for), which never puts them there.
 
-This module is pure: arrays in, arrays out, no clocks.
+This module is pure: numbers in, numbers out, no clocks. A state is four numbers, so the
+per-neighbour arithmetic runs on plain floats (at that size each numpy call costs more than
+its arithmetic); consensus_step hands the agent numpy arrays.
 """
 
 from __future__ import annotations
@@ -66,14 +68,18 @@ THETA = 2  # index of the orientation in xi
 SELF_WEIGHT = ControlSection().self_weight  # the swarm file's default (control.self_weight)
 
 
+Vec4 = tuple[float, float, float, float]
+VecLike = FloatArray | Sequence[float]
+
+
 @dataclass(frozen=True)
 class Neighbour:
     """A neighbour's (or the leader's) last message and how old it is now."""
 
-    xi: FloatArray
-    xi_rate: FloatArray
+    xi: VecLike
+    xi_rate: VecLike
     age_s: float
-    xi_accel: FloatArray | None = None
+    xi_accel: VecLike | None = None
     weight: float = 1.0
 
 
@@ -84,66 +90,84 @@ class ConsensusResult:
     xi_accel: FloatArray
 
 
-def difference(a: FloatArray, b: FloatArray) -> FloatArray:
+def vec4(a: VecLike) -> Vec4:
+    """Four plain floats (numpy scalars would make every later operation slower)."""
+    return float(a[0]), float(a[1]), float(a[2]), float(a[3])
+
+
+def difference(a: VecLike, b: VecLike) -> Vec4:
     """a - b with the orientation component wrapped."""
-    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
-    d[THETA] = wrap_angle(float(d[THETA]))
-    return d
+    a, b = vec4(a), vec4(b)
+    return a[0] - b[0], a[1] - b[1], wrap_angle(a[2] - b[2]), a[3] - b[3]
 
 
-def extrapolate(n: Neighbour) -> FloatArray:
+def extrapolate(n: Neighbour) -> Vec4:
     return propagate(n.xi, n.xi_rate, n.age_s, n.xi_accel)
 
 
 def consensus_rate(
-    xi_i: FloatArray,
+    xi_i: VecLike,
     neighbours: Sequence[Neighbour],
     leader: Neighbour | None,
     kappa: float,
-) -> tuple[FloatArray, FloatArray]:
+) -> tuple[Vec4, Vec4]:
     """(xi_dot_i, xi_ddot_i) by eq. 3.35 when `leader` is given, else eq. 3.36."""
     total_w = 0.0
-    acc_rate = np.zeros(4)
-    acc_accel = np.zeros(4)
+    r0 = r1 = r2 = r3 = 0.0
+    c0 = c1 = c2 = c3 = 0.0
     sources = list(neighbours) + ([leader] if leader is not None else [])
     for n in sources:
         w = n.weight
-        acc_rate += w * (rate_now(n) - kappa * difference(xi_i, extrapolate(n)))
+        rate = rate_now(n)
+        d = difference(xi_i, extrapolate(n))
+        r0 += w * (rate[0] - kappa * d[0])
+        r1 += w * (rate[1] - kappa * d[1])
+        r2 += w * (rate[2] - kappa * d[2])
+        r3 += w * (rate[3] - kappa * d[3])
         if n.xi_accel is not None:
-            acc_accel += w * np.asarray(n.xi_accel)
+            acc = vec4(n.xi_accel)
+            c0 += w * acc[0]
+            c1 += w * acc[1]
+            c2 += w * acc[2]
+            c3 += w * acc[3]
         total_w += w
     if total_w <= 0.0:
-        return np.zeros(4), np.zeros(4)
-    return acc_rate / total_w, acc_accel / total_w
+        return (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)
+    return (
+        (r0 / total_w, r1 / total_w, r2 / total_w, r3 / total_w),
+        (c0 / total_w, c1 / total_w, c2 / total_w, c3 / total_w),
+    )
 
 
 def propagate(
-    xi: FloatArray, xi_rate: FloatArray, elapsed_s: float, xi_accel: FloatArray | None = None
-) -> FloatArray:
+    xi: VecLike, xi_rate: VecLike, elapsed_s: float, xi_accel: VecLike | None = None
+) -> Vec4:
     """The estimate carried forward over `elapsed_s` (second order), orientation wrapped."""
-    out = np.asarray(xi, dtype=np.float64) + np.asarray(xi_rate, dtype=np.float64) * elapsed_s
+    x, r = vec4(xi), vec4(xi_rate)
+    out = [x[k] + r[k] * elapsed_s for k in range(4)]
     if xi_accel is not None:
-        out += 0.5 * np.asarray(xi_accel, dtype=np.float64) * elapsed_s**2
-    out[THETA] = wrap_angle(float(out[THETA]))
-    return out
+        a, e2 = vec4(xi_accel), elapsed_s**2
+        out = [out[k] + 0.5 * a[k] * e2 for k in range(4)]
+    return out[0], out[1], wrap_angle(out[2]), out[3]
 
 
-def rate_now(n: Neighbour) -> FloatArray:
+def rate_now(n: Neighbour) -> Vec4:
     """A neighbour's rate carried forward by its accel over its age."""
-    rate = np.asarray(n.xi_rate, dtype=np.float64)
+    rate = vec4(n.xi_rate)
     if n.xi_accel is None:
         return rate
-    return rate + np.asarray(n.xi_accel, dtype=np.float64) * n.age_s
+    a, age = vec4(n.xi_accel), n.age_s
+    return rate[0] + a[0] * age, rate[1] + a[1] * age, rate[2] + a[2] * age, rate[3] + a[3] * age
 
 
 def consensus_step(
-    xi_i: FloatArray,
-    previous_rate: FloatArray,
+    xi_i: VecLike,
+    previous_rate: VecLike,
     elapsed_s: float,
     neighbours: Sequence[Neighbour],
     leader: Neighbour | None,
     kappa: float,
-    previous_accel: FloatArray | None = None,
+    previous_accel: VecLike | None = None,
     self_weight: float = SELF_WEIGHT,
 ) -> ConsensusResult:
     """One tick: propagate the estimate to now, then its new rate (eq. 3.35 or 3.36).
@@ -153,10 +177,11 @@ def consensus_step(
     """
     xi = propagate(xi_i, previous_rate, elapsed_s, previous_accel)
     if not neighbours and leader is None:
-        return ConsensusResult(xi, np.zeros(4), np.zeros(4))
-    own_rate = np.asarray(previous_rate, dtype=np.float64)
+        return ConsensusResult(np.array(xi), np.zeros(4), np.zeros(4))
+    own_rate = vec4(previous_rate)
     if previous_accel is not None:
-        own_rate = own_rate + np.asarray(previous_accel, dtype=np.float64) * elapsed_s
+        a = vec4(previous_accel)
+        own_rate = vec4([own_rate[k] + a[k] * elapsed_s for k in range(4)])
     me = Neighbour(xi, own_rate, 0.0, previous_accel, weight=self_weight)
     rate, accel = consensus_rate(xi, [*neighbours, me], leader, kappa)
-    return ConsensusResult(xi, rate, accel)
+    return ConsensusResult(np.array(xi), np.array(rate), np.array(accel))

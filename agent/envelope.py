@@ -30,7 +30,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.consensus import THETA, Neighbour, difference, extrapolate, rate_now
+from agent.consensus import (
+    THETA,
+    Neighbour,
+    Vec4,
+    VecLike,
+    difference,
+    extrapolate,
+    rate_now,
+    vec4,
+)
 from swarm.config import ArenaSection, EnvelopeSection, LimitsSection
 from swarm.geometry import FloatArray, wrap_angle
 
@@ -90,11 +99,11 @@ class Envelope:
     max_accel_mps2: float
     max_turn_accel_radps2: float
     max_scale_accel: float
-    disagreement: FloatArray  # per component of xi: how far a neighbour may pull
-    rate_disagreement: FloatArray
+    disagreement: Vec4  # per component of xi: how far a neighbour may pull
+    rate_disagreement: Vec4
     # A neighbour's published rate includes its consensus correction, kappa times its own
     # disagreement, which can be large while the estimates converge: allowed on top.
-    consensus_slack: FloatArray
+    consensus_slack: tuple[float, float, float]
 
     @classmethod
     def from_config(
@@ -124,22 +133,22 @@ class Envelope:
             max_accel_mps2=m * limits.max_linear_accel_mps2,
             max_turn_accel_radps2=m * limits.max_angular_accel_radps2,
             max_scale_accel=env.max_scale_accel_per_s2,
-            disagreement=np.array(
-                [
-                    env.disagreement_m,
-                    env.disagreement_m,
-                    env.disagreement_rad,
-                    env.disagreement_scale,
-                ]
+            disagreement=(
+                env.disagreement_m,
+                env.disagreement_m,
+                env.disagreement_rad,
+                env.disagreement_scale,
             ),
-            consensus_slack=kappa * np.array([span, math.pi, env.scale_max - env.scale_min]),
-            rate_disagreement=np.array(
-                [
-                    env.rate_disagreement_mps,
-                    env.rate_disagreement_mps,
-                    env.rate_disagreement_radps,
-                    env.rate_disagreement_scale,
-                ]
+            consensus_slack=(
+                kappa * span,
+                kappa * math.pi,
+                kappa * (env.scale_max - env.scale_min),
+            ),
+            rate_disagreement=(
+                env.rate_disagreement_mps,
+                env.rate_disagreement_mps,
+                env.rate_disagreement_radps,
+                env.rate_disagreement_scale,
             ),
         )
 
@@ -159,7 +168,7 @@ class Envelope:
             return POSITION
         if not self.scale_min <= xi[3] <= self.scale_max:
             return SCALE
-        slack = self.consensus_slack if neighbour else np.zeros(3)
+        slack = self.consensus_slack if neighbour else (0.0, 0.0, 0.0)
         if (
             math.hypot(rate[0], rate[1]) > self.max_speed_mps + slack[0]
             or abs(rate[2]) > self.max_turn_radps + slack[1]
@@ -188,26 +197,27 @@ class Envelope:
 
     # ---- bounded influence ----
 
-    def assess(self, n: Neighbour, own_xi: FloatArray) -> Assessed:
+    def assess(self, n: Neighbour, own_xi: VecLike) -> Assessed:
         """`n` brought to now and compared with our own estimate, once for the whole tick."""
-        xi_now = extrapolate(n)
-        gap = difference(xi_now, own_xi)
-        size = np.abs(gap)
-        beyond = bool(np.any(size > self.disagreement))
-        return Assessed(n, gap, float(np.max(size / self.disagreement)), beyond)
+        gap = difference(extrapolate(n), own_xi)
+        bound = self.disagreement
+        beyond = any(abs(g) > b for g, b in zip(gap, bound, strict=True))
+        ratio = max(abs(g) / b for g, b in zip(gap, bound, strict=True))
+        return Assessed(n, gap, ratio, beyond)
 
     def bound_sources(
         self,
         heard: Sequence[Neighbour],
         leader: Neighbour | None,
-        own_xi: FloatArray,
-        own_rate: FloatArray,
+        own_xi: VecLike,
+        own_rate: VecLike,
     ) -> tuple[list[Neighbour], int]:
         """This tick's neighbours, each `bounded`, and how many lay beyond the bounds.
 
         The leader is not bounded (the envelope already checked it), but it counts among
         the sources that agree best.
         """
+        own_xi, own_rate = vec4(own_xi), vec4(own_rate)
         assessed = [self.assess(n, own_xi) for n in heard]
         ratios = [a.ratio for a in assessed]
         if leader is not None:
@@ -217,7 +227,7 @@ class Envelope:
         return bounded, sum(a.beyond for a in assessed)
 
     def bounded(
-        self, a: Assessed, own_xi: FloatArray, own_rate: FloatArray, best_ratio: float = 1.0
+        self, a: Assessed, own_xi: VecLike, own_rate: VecLike, best_ratio: float = 1.0
     ) -> Neighbour:
         """The assessed source saturated to within the disagreement bounds of our own.
 
@@ -232,13 +242,16 @@ class Envelope:
         n = a.source
         relative = a.ratio / max(1.0, best_ratio)
         weight = n.weight / relative**2 if relative > 1.0 else n.weight
-        clipped = np.clip(a.gap, -self.disagreement, self.disagreement)
-        xi = np.asarray(own_xi, dtype=np.float64) + clipped
-        xi[THETA] = wrap_angle(float(xi[THETA]))
-        own_rate = np.asarray(own_rate, dtype=np.float64)
-        rate_gap = rate_now(n) - own_rate
-        rate = own_rate + np.clip(rate_gap, -self.rate_disagreement, self.rate_disagreement)
-        return Neighbour(xi, rate, 0.0, n.xi_accel, weight)
+        own_xi, own_rate = vec4(own_xi), vec4(own_rate)
+        xi = [
+            x + min(max(g, -b), b) for x, g, b in zip(own_xi, a.gap, self.disagreement, strict=True)
+        ]
+        xi[THETA] = wrap_angle(xi[THETA])
+        rate = [
+            r + min(max(q - r, -b), b)
+            for r, q, b in zip(own_rate, rate_now(n), self.rate_disagreement, strict=True)
+        ]
+        return Neighbour(vec4(xi), vec4(rate), 0.0, n.xi_accel, weight)
 
     # ---- geofence ----
 
@@ -263,7 +276,7 @@ class Assessed:
     """A neighbour's (or the leader's) message brought to now beside our own estimate."""
 
     source: Neighbour
-    gap: FloatArray  # its state now minus ours, the orientation wrapped
+    gap: Vec4  # its state now minus ours, the orientation wrapped
     ratio: float  # how many disagreement bounds away it is, in its worst component
     beyond: bool  # some component lies beyond its bound
 

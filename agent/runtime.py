@@ -131,7 +131,7 @@ class AgentRuntime(AgentInputs):
                 continue
             m = rec.message
             assert isinstance(m, AgentState)
-            out.append(Neighbour(np.array(m.xi), np.array(m.xi_rate), age, np.array(m.xi_accel)))
+            out.append(Neighbour(m.xi, m.xi_rate, age, m.xi_accel))
         return out
 
     def _leader_input(self, now: float) -> Neighbour | None:
@@ -143,7 +143,7 @@ class AgentRuntime(AgentInputs):
         horizon = self.cfg.timeouts.leader_extrapolate_s
         weight = self.cfg.control.leader_weight
         if age <= horizon:
-            return Neighbour(np.array(m.xi), np.array(m.xi_rate), age, np.array(m.xi_accel), weight)
+            return Neighbour(m.xi, m.xi_rate, age, m.xi_accel, weight)
         # Silent leader: past the horizon its rate ramps down to zero over LEADER_STOP_S, so a
         # moving formation comes to rest smoothly and holds its shape where it stopped.
         rate = np.array(m.xi_rate)

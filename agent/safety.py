@@ -1,4 +1,4 @@
-"""Collision avoidance: a control-barrier-function safety filter for unicycles. Pure numpy.
+"""Collision avoidance: a control-barrier-function safety filter for unicycles. Pure (no I/O).
 
 Theory of operation.
 - A unicycle cannot move sideways, so barriers are written on a point ahead of the axle,
@@ -57,7 +57,7 @@ import numpy.typing as npt
 
 from agent.obstacles import StaticMap, static_halfplanes
 from swarm.config import LimitsSection, SafetySection, SwarmConfig
-from swarm.geometry import DiffDriveLimits, FloatArray, rot2, saturate_wheels
+from swarm.geometry import DiffDriveLimits, FloatArray, saturate_wheels
 
 FEAS_TOL = 1e-9  # m/s on unit-normal rows: round-off allowance when checking a vertex
 ACTIVE_TOL = 1e-6  # a constraint within this of its bound counts as active
@@ -162,14 +162,16 @@ class MotionTracker:
         self.look_ahead_m = look_ahead_m
         self.window_s = window_s
         self.max_age_s = max_age_s
-        self._tracks: dict[str, deque[tuple[float, float, float]]] = {}
+        self._tracks: dict[str, deque[tuple[float, float, float, float]]] = {}
 
     def observe(self, name: str, x: float, y: float, yaw: float, t: float) -> None:
+        # Poses are kept as they came and turned into look-ahead points only when a velocity
+        # is asked for: every robot in range arrives at the mocap rate, and only the window's
+        # two ends of the few non-cooperative ones are ever used.
         track = self._tracks.setdefault(name, deque())
         if track and t <= track[-1][0]:
             return  # out of order or repeated
-        ahead = self.look_ahead_m
-        track.append((t, x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)))
+        track.append((t, x, y, yaw))
         while len(track) > 2 and track[1][0] <= t - self.window_s:
             track.popleft()
 
@@ -178,11 +180,14 @@ class MotionTracker:
         track = self._tracks.get(name)
         if not track or len(track) < 2 or now - track[-1][0] > self.max_age_s:
             return None
-        t0, x0, y0 = track[0]
-        t1, x1, y1 = track[-1]
+        t0, x0, y0, yaw0 = track[0]
+        t1, x1, y1, yaw1 = track[-1]
         if t1 - t0 < 0.5 * self.window_s:
             return None
-        return (x1 - x0) / (t1 - t0), (y1 - y0) / (t1 - t0)
+        ahead = self.look_ahead_m
+        dx = (x1 + ahead * math.cos(yaw1)) - (x0 + ahead * math.cos(yaw0))
+        dy = (y1 + ahead * math.sin(yaw1)) - (y0 + ahead * math.sin(yaw0))
+        return dx / (t1 - t0), dy / (t1 - t0)
 
     def forget(self, name: str) -> None:
         self._tracks.pop(name, None)
@@ -201,36 +206,55 @@ class SafetyResult:
 
 # ---- the 2-D solvers ----
 #
-# Written by hand: the problem has two variables and some twenty half-planes, small enough
-# to solve exactly by enumerating candidate points in vectorised numpy, in tens of
-# microseconds, and without pulling scipy into the agent process (importing scipy.optimize
-# adds about 45 MB of peak RSS, measured with numpy 2.4 on x86_64).
+# Written by hand: the problem has two variables and a few to some twenty half-planes, small
+# enough to solve exactly by enumerating candidate points. The projection runs on plain
+# floats: at these sizes numpy's per-call overhead costs more than the arithmetic. The rare
+# relaxation LP stays in numpy. Neither pulls scipy into the agent process (importing
+# scipy.optimize adds about 45 MB of peak RSS, measured with numpy 2.4 on x86_64).
+
+Row = tuple[float, float, float]  # (a0, a1, b): the half-plane a0 z0 + a1 z1 >= b, |a| = 1
 
 
-def project(z0: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray | None:
-    """argmin |z - z0| subject to a @ z >= b (rows of a of unit norm); None if infeasible.
+def project(z0: tuple[float, float], rows: Sequence[Row]) -> tuple[float, float] | None:
+    """argmin |z - z0| subject to every row; None if infeasible.
 
     The optimum of a projection onto a convex polygon is z0 itself, the foot on one violated
-    line, or a vertex (two lines active). All are enumerated; the nearest feasible one wins.
+    line, or a vertex (two lines active). A feasible foot is the optimum (up to FEAS_TOL): it
+    is the nearest point of a half-plane that contains the whole polygon. A vertex can be
+    the optimum only if one of its two lines is violated at z0: were both satisfied, z - z0,
+    a non-negative combination of their normals, would have a non-positive dot product with
+    itself, so z = z0, which is infeasible. Only those vertices are enumerated, nearest
+    first, and the first feasible one wins.
     """
-    slack = a @ z0 - b
-    if bool(np.all(slack >= -FEAS_TOL)):
+    zx, zy = z0
+    slack = [a0 * zx + a1 * zy - b for a0, a1, b in rows]
+    if all(s >= -FEAS_TOL for s in slack):  # (a NaN slack is not feasible)
         return z0
-    violated = slack < 0
-    feet = z0 - slack[violated, None] * a[violated]
-    i, j = _pairs(len(b))
-    det = a[i, 0] * a[j, 1] - a[i, 1] * a[j, 0]
-    ok = np.abs(det) > _PARALLEL
-    i, j, det = i[ok], j[ok], det[ok]
-    vx = (b[i] * a[j, 1] - b[j] * a[i, 1]) / det
-    vy = (a[i, 0] * b[j] - a[j, 0] * b[i]) / det
-    cands = np.concatenate([feet, np.column_stack([vx, vy])])
-    feasible = np.all(cands @ a.T - b >= -FEAS_TOL, axis=1)
-    if not bool(feasible.any()):
-        return None
-    cands = cands[feasible]
-    best = int(np.argmin(np.sum((cands - z0) ** 2, axis=1)))
-    return np.asarray(cands[best], dtype=np.float64)
+
+    def feasible(px: float, py: float) -> bool:
+        return all(a0 * px + a1 * py - b >= -FEAS_TOL for a0, a1, b in rows)
+
+    violated = [k for k, s in enumerate(slack) if s < 0.0]
+    for k in violated:
+        a0, a1, _ = rows[k]
+        foot = (zx - slack[k] * a0, zy - slack[k] * a1)
+        if feasible(*foot):
+            return foot
+    vertices = []
+    for k in violated:
+        a0, a1, b = rows[k]
+        for j, (c0, c1, d) in enumerate(rows):
+            det = a0 * c1 - a1 * c0
+            if j == k or abs(det) <= _PARALLEL:
+                continue
+            vx = (b * c1 - d * a1) / det
+            vy = (a0 * d - c0 * b) / det
+            vertices.append(((vx - zx) ** 2 + (vy - zy) ** 2, vx, vy))
+    vertices.sort()
+    for _, vx, vy in vertices:
+        if feasible(vx, vy):
+            return vx, vy
+    return None
 
 
 def least_slack(
@@ -260,13 +284,6 @@ def least_slack(
         raise ValueError("wheel-limit polygon is empty")
     best = int(np.argmin(sols[:, 2]))
     return float(sols[best, 2]), np.asarray(sols[best, :2], dtype=np.float64)
-
-
-@functools.cache
-def _pairs(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
-    i, j = np.triu_indices(n, 1)
-    i.flags.writeable = j.flags.writeable = False
-    return i, j
 
 
 @functools.cache
@@ -306,62 +323,63 @@ def wheel_halfplanes(limits: DiffDriveLimits, look_ahead_m: float) -> tuple[Floa
     return a, b
 
 
+@functools.cache
+def _wheel_rows(limits: DiffDriveLimits, look_ahead_m: float) -> tuple[Row, ...]:
+    a, b = wheel_halfplanes(limits, look_ahead_m)
+    return tuple((float(r[0]), float(r[1]), float(c)) for r, c in zip(a, b, strict=True))
+
+
 @dataclass(frozen=True)
 class Barriers:
-    a: FloatArray  # unit-normal rows: a @ z >= b
-    b: FloatArray
+    rows: list[Row]
     names: list[str]
     nearest_m: float  # smallest centre distance in range (inf if nobody is)
     coincident: bool  # some look-ahead points coincide: no barrier can hold there
 
 
-def barrier_halfplanes(pose: FloatArray, others: Sequence[Other], p: SafetyParams) -> Barriers:
+def barrier_halfplanes(
+    pose: FloatArray | Sequence[float], others: Sequence[Other], p: SafetyParams
+) -> Barriers:
     """Barrier half-planes in z for the others in range."""
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-    ahead = p.look_ahead_m
-    none = Barriers(np.zeros((0, 2)), np.zeros(0), [], math.inf, False)
-    if not others:
-        return none
-    o = np.array(
-        [(q.x, q.y, q.yaw, *(q.velocity or (0.0, 0.0)), q.cooperative) for q in others],
-        dtype=np.float64,
-    )
-    centre = np.hypot(o[:, 0] - x, o[:, 1] - y)
-    near = centre <= p.sensing_range_m
-    if not bool(near.any()):
-        return none
-    o, centre = o[near], centre[near]
-    names = [q.name for q, n in zip(others, near, strict=True) if n]
+    ahead, gamma, reach = p.look_ahead_m, p.gamma, p.sensing_range_m
+    keep2 = p.barrier_distance_m**2
     c, s = math.cos(th), math.sin(th)
-    delta = np.column_stack(
-        [
-            x + ahead * c - o[:, 0] - ahead * np.cos(o[:, 2]),
-            y + ahead * s - o[:, 1] - ahead * np.sin(o[:, 2]),
-        ]
-    )
-    h = np.sum(delta * delta, axis=1) - p.barrier_distance_m**2
-    vel = o[:, 3:5]  # zero where unknown
-    coop = o[:, 5] > 0.5
-    bound = np.where(coop, -0.5 * p.gamma * h, -p.gamma * h + 2.0 * np.sum(delta * vel, axis=1))
-    # Rows in z: 2 delta . R(th) z = 2 (R(th)^T delta) . z
-    normal = 2.0 * np.column_stack(
-        [c * delta[:, 0] + s * delta[:, 1], -s * delta[:, 0] + c * delta[:, 1]]
-    )
-    size = np.hypot(normal[:, 0], normal[:, 1])
-    rhs = bound / np.maximum(size, 1e-300)
-    flat = size < 1e-9
-    if bool(flat.any()):
-        # Coincident points: dh/dt is zero whatever the command, so no barrier can hold.
-        # Push apart as hard as the wheels allow, along the centres' offset or, when even
-        # the centres coincide, straight back; the caller reports the result as relaxed.
-        for k in np.flatnonzero(flat):
-            dx, dy = x - o[k, 0], y - o[k, 1]
-            d = np.array([c * dx + s * dy, -s * dx + c * dy])
-            size_d = float(np.hypot(*d))
-            normal[k] = d / size_d if size_d > 1e-9 else (-1.0, 0.0)
-            size[k] = 1.0
-            rhs[k] = p.limits.max_wheel_speed_mps
-    return Barriers(normal / size[:, None], rhs, names, float(centre.min()), bool(flat.any()))
+    qx, qy = x + ahead * c, y + ahead * s
+    rows: list[Row] = []
+    names: list[str] = []
+    nearest = math.inf
+    coincident = False
+    for o in others:
+        centre = math.hypot(o.x - x, o.y - y)
+        if not centre <= reach:  # out of range, or a NaN pose: no barrier
+            continue
+        nearest = min(nearest, centre)
+        dx = qx - o.x - ahead * math.cos(o.yaw)
+        dy = qy - o.y - ahead * math.sin(o.yaw)
+        h = dx * dx + dy * dy - keep2
+        if o.cooperative:
+            bound = -0.5 * gamma * h
+        else:
+            vx, vy = o.velocity or (0.0, 0.0)
+            bound = -gamma * h + 2.0 * (dx * vx + dy * vy)
+        # Rows in z: 2 d . R(th) z = 2 (R(th)^T d) . z
+        n0, n1 = 2.0 * (c * dx + s * dy), 2.0 * (-s * dx + c * dy)
+        size = math.hypot(n0, n1)
+        if size < 1e-9:
+            # Coincident points: dh/dt is zero whatever the command, so no barrier can hold.
+            # Push apart as hard as the wheels allow, along the centres' offset or, when even
+            # the centres coincide, straight back; the caller reports the result as relaxed.
+            coincident = True
+            ex, ey = x - o.x, y - o.y
+            d0, d1 = c * ex + s * ey, -s * ex + c * ey
+            size_d = math.hypot(d0, d1)
+            n0, n1 = (d0 / size_d, d1 / size_d) if size_d > 1e-9 else (-1.0, 0.0)
+            rows.append((n0, n1, p.limits.max_wheel_speed_mps))
+        else:
+            rows.append((n0 / size, n1 / size, bound / size))
+        names.append(o.name)
+    return Barriers(rows, names, nearest, coincident)
 
 
 def safe_command(
@@ -372,44 +390,50 @@ def safe_command(
 ) -> SafetyResult:
     """The admissible (v, w) closest to the nominal, for a robot at pose (x, y, theta)."""
     p = params or SafetyParams()
-    pose_a = np.asarray(pose, dtype=np.float64)
     ahead = p.look_ahead_m
     v_n, w_n = saturate_wheels(float(nominal[0]), float(nominal[1]), p.limits)
-    z_nom = np.array([v_n, ahead * w_n])
-    a_w, b_w = wheel_halfplanes(p.limits, ahead)
-    bars = barrier_halfplanes(pose_a, others, p)
-    walls = static_halfplanes(pose_a, p.static, ahead, p.gamma, p.sensing_range_m)
-    a_b, b_b = np.concatenate([bars.a, walls.a]), np.concatenate([bars.b, walls.b])
+    z_nom = (v_n, ahead * w_n)
+    bars = barrier_halfplanes(pose, others, p)
+    walls = static_halfplanes(pose, p.static, ahead, p.gamma, p.sensing_range_m)
+    walls_rows = [
+        (a0, a1, b) for (a0, a1), b in zip(walls.a.tolist(), walls.b.tolist(), strict=True)
+    ]
+    limiting = bars.rows + walls_rows
     names, nearest = bars.names + walls.names, bars.nearest_m
     if not names:
         return SafetyResult(v_n, w_n, (), nearest, False, False, False)
 
     relaxed = bars.coincident
-    a = np.concatenate([a_w, a_b])
-    b = np.concatenate([b_w, b_b])
-    z = project(z_nom, a, b)
+    wheels = _wheel_rows(p.limits, ahead)
+    z = project(z_nom, wheels + tuple(limiting))
     if z is None:
         relaxed = True
-        slack, vertex = least_slack(a_w, b_w, a_b, b_b)
-        b = np.concatenate([b_w, b_b - slack - 1e-7])
-        z = project(z_nom, a, b)
-        if z is None:  # round-off at a single-point feasible set: the LP vertex is feasible
-            z = vertex
+        a_w, b_w = wheel_halfplanes(p.limits, ahead)
+        lim = np.array(limiting)
+        slack, vertex = least_slack(a_w, b_w, lim[:, :2], lim[:, 2])
+        limiting = [(a0, a1, b - slack - 1e-7) for a0, a1, b in limiting]
+        # None only from round-off at a single-point feasible set: the LP vertex is feasible
+        z = project(z_nom, wheels + tuple(limiting)) or (float(vertex[0]), float(vertex[1]))
+
+    def binding_at(z: tuple[float, float]) -> list[bool]:
+        return [abs(a0 * z[0] + a1 * z[1] - b) < ACTIVE_TOL for a0, a1, b in limiting]
 
     escaping = False
-    speed_nom = float(np.hypot(*z_nom))
-    binding = np.abs(a_b @ z - b[len(b_w) :]) < ACTIVE_TOL
+    speed_nom = math.hypot(*z_nom)
+    binding = binding_at(z)
     if (
         speed_nom > MIN_NOMINAL_MPS
-        and bool(binding.any())
-        and float(np.hypot(*z)) < p.deadlock_ratio * speed_nom
+        and any(binding)
+        and math.hypot(*z) < p.deadlock_ratio * speed_nom
     ):
-        bent = project(rot2(-p.escape_angle_rad) @ z_nom, a, b)
+        c, s = math.cos(p.escape_angle_rad), math.sin(p.escape_angle_rad)
+        turned_right = (c * z_nom[0] + s * z_nom[1], -s * z_nom[0] + c * z_nom[1])
+        bent = project(turned_right, wheels + tuple(limiting))
         if bent is not None:
             z, escaping = bent, True
-            binding = np.abs(a_b @ z - b[len(b_w) :]) < ACTIVE_TOL
+            binding = binding_at(z)
 
-    v, w = _clip_to_wheels(float(z[0]), float(z[1]) / ahead, p.limits)
+    v, w = _clip_to_wheels(z[0], z[1] / ahead, p.limits)
     modified = abs(v - v_n) > 1e-12 or abs(w - w_n) > 1e-12
     active = tuple(n for n, on in zip(names, binding, strict=True) if on)
     return SafetyResult(v, w, active, nearest, modified, escaping, relaxed)

@@ -281,21 +281,35 @@ FINDINGS = [
     "figures).",
     "- Also O(N) per frame, once: the world publishes N per-robot `pose/<robot>` messages "
     "beside the frame and draws each robot's noise apart; the recorder decodes the 100 Hz "
-    "ground truth (2 N vectors). And O(N^2 T) once per run: the plan check's minimum "
-    "separation over all pairs of targets at every sample (`leader.feasibility.peaks_of`, "
-    "161 s of the 1000-robot profile: vectorising it robot by robot did not make it faster; "
-    "it needs a spatial index, and belongs to the issue's item 3), and the figures (68 s "
-    "for 1000 paths).",
-    "- **What does not grow with the swarm, and is too slow for the goals anyway: an "
-    "agent's own work.** In the profiled 100-robot run the agents' ticks (estimate, "
-    "consensus, tracking, the safety filter over the robots in range, publishing) were 43 % "
-    "of the time, 1.4 ms a tick under cProfile (about 0.9 ms without); their own poses at "
-    "120 Hz (decode and the pose filter's update) 12 %; the frames (decode, then the robots "
-    "within the cut) 22 %. 100 robots at 50 Hz are 5000 ticks a simulated second, 4-5 CPU "
-    "seconds before anything else: the 60 s goal for 60 simulated seconds needs an agent "
-    "tick about five times cheaper (or the robots spread over processes), and the "
-    "1000-robot goal (10 Hz: 10 000 ticks a simulated second, 1 s of wall time for each) "
-    "the same and the frames cut by area.",
+    "ground truth (2 N vectors). Once per run: the plan check's minimum separation of the "
+    "targets (`leader.shapes.closest_approach`, a k-d tree per sample above 64 robots: about "
+    "1 CPU s a pass over 100 robots' 6000 samples, two passes for grid-100), and the "
+    "figures, whose legend named every robot and placed itself by testing every vertex of "
+    "every line (100 robots: 3.7 CPU s with it, 0.9 without); robots are now named only up "
+    "to 16.",
+    "- **What does not grow with the swarm: an agent's own work.** In a profiled "
+    "100-robot run before the change below, the agents' ticks (estimate, consensus, "
+    "tracking, the safety filter over the robots in range, publishing) were 43 % of the "
+    "time, about 0.9 ms a tick; 100 robots "
+    "at 50 Hz are 5000 ticks a simulated second. Most of a tick was numpy called on two- to "
+    "four-element arrays, where the call costs more than the arithmetic. The safety "
+    "filter's projection, barriers and velocity tracker, the consensus step and the "
+    "envelope's bounded influence now run on plain floats, with the same operations in the "
+    "same order (numpy's matrix products use fused multiply-adds and its hypot is the C "
+    "library's, so about 3 % of filter results differ in their last bit): a filter call "
+    "with 1 to 8 robots in range went from about 200 us to 25-45 us (timeit, the two "
+    "versions interleaved), and a 16-robot ring's metrics.json (20 simulated s, values "
+    "rounded to 4 digits) is the same apart from its cost fields. Measured side by side at the "
+    "same load (2026-12-22): the 16-robot ring's process took 22.9 CPU s instead of 34.2 "
+    "(-33 %, MCAP recording included), grid-100 54 ms per robot per simulated second "
+    "instead of 65 (-17 %).",
+    "- **Where grid-100 goes now** (py-spy, steady state, no MCAP): the agents' ticks 48 %, "
+    "the frames 14 %, their own poses 9 %, their neighbours' states 9 %, the world 8 %. "
+    "5.4 CPU s per simulated second is still about five times the 60 s goal: it needs the "
+    "ticks several times cheaper again (the tracker, the formation targets and the deadlock "
+    "steering still run on numpy, and every message is a pydantic model), or the robots "
+    "spread over processes; the "
+    "1000-robot goal the same and the frames cut by area.",
     "",
 ]
 

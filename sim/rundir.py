@@ -17,6 +17,7 @@ from sim.metrics import SETTLE_TOLERANCE_M, Trace, obstacle_contacts
 from swarm.config import ArenaSection
 from swarm.geometry import BURGER
 
+LEGEND_MAX_ROBOTS = 16  # figures of larger swarms name no robot
 COLUMNS_PER_ROBOT = (
     "x",
     "y",
@@ -91,6 +92,10 @@ def write_figures(
     except ImportError:
         return []
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    # A legend of a large swarm's names says nothing, and its "best" placement tests every
+    # vertex of every line: 100 robots' figures took 3.7 CPU s with one, 0.9 without.
+    named = len(trace.robots) <= LEGEND_MAX_ROBOTS
+    legend_at = "best" if named else "upper right"
     fig, ax = plt.subplots(figsize=(6.5, 6))
     if arena is not None:
         draw_arena(ax, arena)
@@ -101,7 +106,8 @@ def write_figures(
     for i, name in enumerate(trace.robots):
         c = colours[i % len(colours)]
         ax.plot(trace.targets[:, i, 0], trace.targets[:, i, 1], "--", color=c, lw=1, alpha=0.7)
-        ax.plot(trace.poses[:, i, 0], trace.poses[:, i, 1], "-", color=c, lw=1.6, label=name)
+        label = name if named else None
+        ax.plot(trace.poses[:, i, 0], trace.poses[:, i, 1], "-", color=c, lw=1.6, label=label)
         if len(trace.t):
             ax.plot(*trace.poses[0, i, :2], "o", color=c, mfc="none")
             ax.plot(*trace.poses[-1, i, :2], "s", color=c)
@@ -112,7 +118,8 @@ def write_figures(
     ax.set_title(f"{title}: paths (solid), targets (dashed); o start, ■ end, × final target")
     ax.title.set_fontsize(9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[1]:
+        ax.legend(fontsize=8, loc=legend_at)
     paths = out / "paths.png"
     fig.tight_layout()
     fig.savefig(paths, dpi=120)
@@ -120,14 +127,14 @@ def write_figures(
 
     fig, ax = plt.subplots(figsize=(8, 4))
     for i, name in enumerate(trace.robots):
-        ax.plot(trace.t, trace.errors[:, i], lw=1.2, label=name)
+        ax.plot(trace.t, trace.errors[:, i], lw=1.2, label=name if named else None)
     ax.axhline(SETTLE_TOLERANCE_M, color="k", ls=":", lw=1, label="settle band 0.05 m")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("J_i(t) = |r_i^d - r_i| [m]")
     ax.set_title(f"{title}: position error per robot (report eq. 4.1)")
     ax.set_yscale("symlog", linthresh=0.01)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc=legend_at)
     errors = out / "errors.png"
     fig.tight_layout()
     fig.savefig(errors, dpi=120)

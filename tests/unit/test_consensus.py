@@ -362,7 +362,7 @@ def test_difference_wraps_only_theta() -> None:
 def test_difference_theta_is_in_range(a: np.ndarray, b: np.ndarray) -> None:
     d = difference(a, b)
     assert -math.pi < d[THETA] <= math.pi
-    assert d[[0, 1, 3]] == pytest.approx((a - b)[[0, 1, 3]])
+    assert [d[0], d[1], d[3]] == pytest.approx((a - b)[[0, 1, 3]])
 
 
 def test_propagate_and_extrapolate_wrap_theta() -> None:

@@ -226,8 +226,9 @@ def test_projection_matches_a_generic_qp(
     a = np.array([[math.cos(t), math.sin(t)] for t, _ in planes])
     # Offsets chosen so that `inside` is feasible: the problem always has a solution.
     b = np.array([float(a[k] @ inside) - abs(off) for k, (_, off) in enumerate(planes)])
-    z = project(np.array(z0), a, b)
-    assert z is not None
+    found = project(z0, [(float(r[0]), float(r[1]), float(c)) for r, c in zip(a, b, strict=True)])
+    assert found is not None
+    z = np.array(found)
     assert bool(np.all(a @ z - b >= -1e-8))
     ref = minimize(
         lambda q: float(np.sum((q - z0) ** 2)),
@@ -241,9 +242,8 @@ def test_projection_matches_a_generic_qp(
 
 
 def test_projection_reports_infeasible() -> None:
-    a = np.array([[1.0, 0.0], [-1.0, 0.0]])
-    b = np.array([0.5, 0.5])  # z0 >= 0.5 and z0 <= -0.5
-    assert project(np.zeros(2), a, b) is None
+    rows = [(1.0, 0.0, 0.5), (-1.0, 0.0, 0.5)]  # z0 >= 0.5 and z0 <= -0.5
+    assert project((0.0, 0.0), rows) is None
 
 
 @SETTINGS
