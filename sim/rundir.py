@@ -11,7 +11,7 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from sim.metrics import SETTLE_TOLERANCE_M, Trace, obstacle_contacts
 from swarm.config import ArenaSection
@@ -95,7 +95,7 @@ def write_figures(
     # A legend of a large swarm's names says nothing, and its "best" placement tests every
     # vertex of every line: 100 robots' figures took 3.7 CPU s with one, 0.9 without.
     named = len(trace.robots) <= LEGEND_MAX_ROBOTS
-    legend_at = "best" if named else "upper right"
+    legend_at: Literal["best", "upper right"] = "best" if named else "upper right"
     fig, ax = plt.subplots(figsize=(6.5, 6))
     if arena is not None:
         draw_arena(ax, arena)
