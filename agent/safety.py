@@ -405,15 +405,17 @@ def safe_command(
 
     relaxed = bars.coincident
     wheels = _wheel_rows(p.limits, ahead)
-    z = project(z_nom, wheels + tuple(limiting))
+    rows = wheels + tuple(limiting)
+    z = project(z_nom, rows)
     if z is None:
         relaxed = True
         a_w, b_w = wheel_halfplanes(p.limits, ahead)
         lim = np.array(limiting)
         slack, vertex = least_slack(a_w, b_w, lim[:, :2], lim[:, 2])
         limiting = [(a0, a1, b - slack - 1e-7) for a0, a1, b in limiting]
+        rows = wheels + tuple(limiting)
         # None only from round-off at a single-point feasible set: the LP vertex is feasible
-        z = project(z_nom, wheels + tuple(limiting)) or (float(vertex[0]), float(vertex[1]))
+        z = project(z_nom, rows) or (float(vertex[0]), float(vertex[1]))
 
     def binding_at(z: tuple[float, float]) -> list[bool]:
         return [abs(a0 * z[0] + a1 * z[1] - b) < ACTIVE_TOL for a0, a1, b in limiting]
@@ -428,7 +430,7 @@ def safe_command(
     ):
         c, s = math.cos(p.escape_angle_rad), math.sin(p.escape_angle_rad)
         turned_right = (c * z_nom[0] + s * z_nom[1], -s * z_nom[0] + c * z_nom[1])
-        bent = project(turned_right, wheels + tuple(limiting))
+        bent = project(turned_right, rows)
         if bent is not None:
             z, escaping = bent, True
             binding = binding_at(z)
