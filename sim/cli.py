@@ -156,7 +156,7 @@ def sim(
     from sim.faults import Freeze, PoseFaultSpec
     from sim.options import SimOptions, parse_kill, parse_partition
     from sim.orchestrator import SimError, run_sim
-    from sim.report import coverage_problem, format_summary
+    from sim.report import coverage_problem, format_summary, lateness_warning
 
     if engine not in ("process", "inproc"):
         typer.echo(f"sim: --engine must be process or inproc, not {engine!r}", err=True)
@@ -200,6 +200,9 @@ def sim(
             typer.echo(f"sim: {problem} (run folder {out})", err=True)
             raise typer.Exit(1)
         typer.echo(format_summary(metrics, out))
+        late = lateness_warning(metrics)
+        if late is not None:
+            typer.echo(f"sim: warning: {late}", err=True)
 
     if engine == "inproc":
         from sim.inproc import run_inproc

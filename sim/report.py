@@ -115,6 +115,29 @@ def coverage_problem(metrics: Mapping[str, Any]) -> str | None:
     )
 
 
+MAX_LATE_TICKS = 0.01
+
+
+def lateness_warning(metrics: Mapping[str, Any]) -> str | None:
+    """What a run whose agents ran late too often says of the machine, or None.
+
+    The run's figures stand (the trace saw it), but they are of a swarm starved of CPU,
+    not of the controller: a user should not read them as its performance.
+    """
+    loop = metrics.get("loop", {})
+    ticks, misses = loop.get("ticks") or 0, loop.get("deadline_misses") or 0
+    if metrics.get("engine") == "inproc" or not ticks or misses <= MAX_LATE_TICKS * ticks:
+        return None
+    robots = metrics.get("robots")
+    return (
+        f"{misses / ticks:.1%} of the agents' control ticks were late (at most "
+        f"{MAX_LATE_TICKS:.0%} is a swarm that keeps its rate): this machine did not run "
+        f"{robots} agents at {metrics.get('control_rate_hz')} Hz in real time, and the figures "
+        "are of a swarm short of CPU; `--engine inproc` runs it on simulated time "
+        "(docs/scaling.md)"
+    )
+
+
 def format_summary(metrics: dict[str, Any], out: Path) -> str:
     """The run in a few lines of text, as `swarm sim` and `swarm record` print it."""
     s = metrics["summary"]

@@ -23,7 +23,7 @@ from sim.metrics import (
     summarize,
     trace_coverage,
 )
-from sim.report import coverage_problem
+from sim.report import coverage_problem, lateness_warning
 from swarm.geometry import formation_points
 
 T0 = 1_700_000_000.0  # wall-clock stamps, as the world publishes them
@@ -369,6 +369,19 @@ def test_coverage_below_the_bound_is_a_reason_to_refuse_the_figures() -> None:
         {"trace_coverage": 0.03, "sim_time_s": 40.0, "summary": {"world_max_gap_s": 38.8}}
     )
     assert why is not None and "3.0% of the 40.0 s run" in why and "38.8 s" in why
+
+
+def test_a_process_run_whose_agents_ran_late_too_often_says_the_machine_was_short() -> None:
+    def run(ticks: int, misses: int, engine: str = "process") -> dict[str, object]:
+        loop = {"ticks": ticks, "deadline_misses": misses}
+        return {"loop": loop, "engine": engine, "robots": 16, "control_rate_hz": 50.0}
+
+    assert lateness_warning(run(10_000, 100)) is None  # 1 %: it kept its rate
+    assert lateness_warning(run(0, 0)) is None
+    assert lateness_warning(run(10_000, 5_000, engine="inproc")) is None  # simulated time
+    why = lateness_warning(run(19_796, 4_749))
+    assert why is not None and why.startswith("24.0% of the agents' control ticks")
+    assert "16 agents at 50.0 Hz" in why and "--engine inproc" in why
 
 
 def test_only_the_wall_clock_fields_are_left_out_of_the_comparison() -> None:
