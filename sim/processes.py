@@ -95,7 +95,7 @@ class Child:
         def setup() -> None:
             _die_with_parent()
             if nice:
-                # Counted from the sim's niceness as it started (CONTROL_NICE, WORLD_NICE);
+                # Control loops first, as a robot's service unit would run them (Nice=-10);
                 # only root may raise priority, and without it the run goes on as it is.
                 with contextlib.suppress(OSError):
                     os.setpriority(os.PRIO_PROCESS, 0, max(BASE_NICE + nice, -20))
