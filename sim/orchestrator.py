@@ -39,11 +39,9 @@ from sim.options import SERIAL_EMULATED, SimOptions, fault_schedule, pose_fault_
 from sim.plant import random_starts
 from sim.processes import (
     CONTROL_NICE,
-    WORLD_NICE,
     Child,
     free_port,
     free_udp_port,
-    own_priority,
     port_open,
     process_usage,
     swarm_cmd,
@@ -83,15 +81,11 @@ async def run_sim(opts: SimOptions, stop: asyncio.Event | None = None) -> dict[s
         run = _Run(opts, stop or asyncio.Event())
     else:
         raise SimError(f"--engine must be process or inproc, not {opts.engine!r}")
-    # This process records the ground truth of the process engine's world: starved like an
-    # agent, it lost a third of a 16-robot run's truth on 2 cores (the world kept up).
-    ahead = own_priority(WORLD_NICE) if opts.engine == "process" else contextlib.nullcontext()
-    with ahead:
-        try:
-            await run.start()
-            await run.record()
-        finally:
-            await run.stop()
+    try:
+        await run.start()
+        await run.record()
+    finally:
+        await run.stop()
     return run.finish()
 
 
@@ -178,7 +172,7 @@ class _Run:
             "router",
             swarm_cmd("router", "--listen", f"tcp/127.0.0.1:{self.port}"),
             self.logs,
-            nice=WORLD_NICE,
+            nice=CONTROL_NICE,
         )
         await wait_for(
             lambda: port_open(self.port) or not router.alive(),
@@ -218,7 +212,7 @@ class _Run:
             "--out",
             str(self.out / "run.mcap"),
         )
-        rec = Child("record", argv, self.logs, nice=WORLD_NICE, pipe=True)
+        rec = Child("record", argv, self.logs, nice=CONTROL_NICE, pipe=True)
         self.children.append(rec)
         await rec.first_line(STARTUP_TIMEOUT_S)  # it prints once it is subscribed
 
@@ -261,13 +255,13 @@ class _Run:
                 "--natnet-version",
                 opts.natnet_version,
             )
-            self.children.append(Child("mocap", bridge, self.logs, nice=WORLD_NICE))
+            self.children.append(Child("mocap", bridge, self.logs, nice=CONTROL_NICE))
             members.add("mocap")
         elif opts.mocap != "direct":
             raise SimError(f"--mocap must be direct or natnet, not {opts.mocap!r}")
-        self.children.append(Child("world", world_argv, self.logs, nice=WORLD_NICE))
+        self.children.append(Child("world", world_argv, self.logs, nice=CONTROL_NICE))
         leader_argv = swarm_cmd("leader", *common, "--formation", opts.formation, *opts.leader_args)
-        self.children.append(Child("leader", leader_argv, self.logs, nice=WORLD_NICE))
+        self.children.append(Child("leader", leader_argv, self.logs, nice=CONTROL_NICE))
         fault_flag = ["--fault-injection"] if opts.partitions else []
         for r in self.robots:
             argv = swarm_cmd(
@@ -299,7 +293,7 @@ class _Run:
                 "--swarm",
                 self.cfg.name,
             ]
-            emulator = Child(f"opencr-{name}", argv, self.logs, nice=WORLD_NICE, pipe=True)
+            emulator = Child(f"opencr-{name}", argv, self.logs, nice=CONTROL_NICE, pipe=True)
             self.children.append(emulator)
             robot["driver"] = "serial"
             robot["driver_options"] = {"port": await emulator.first_line(20.0)}

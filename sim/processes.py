@@ -16,41 +16,13 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 from sim.errors import SimError
 
-# The niceness of the agents a sim starts: control loops, which may not wait behind the
-# machine's other work.
+# The niceness of every process a sim starts: each is on the control path (the router
+# carries every message, the leader every reference), so none may wait behind other work.
 CONTROL_NICE = -10
-# The world, the router, the leader and the recorders stand for what a lab runs on other
-# machines (the physics itself, the mocap PC): ahead of the agents, so a machine too small
-# for the swarm makes the agents late, which is measured, and never the world or the trace.
-WORLD_NICE = -15
-# Children's niceness counts from the sim's own as it started, so that raising the sim's
-# own (it records the ground truth: `own_priority`) does not move theirs.
-BASE_NICE = os.getpriority(os.PRIO_PROCESS, 0)
-
-
-def _set_every_thread(nice: int) -> None:
-    # Linux keeps a niceness per thread, and a thread inherits its creator's: Zenoh's and
-    # the executor's threads may already run, so each is set.
-    for task in Path("/proc/self/task").iterdir():
-        with contextlib.suppress(OSError, ValueError):
-            os.setpriority(os.PRIO_PROCESS, int(task.name), nice)
-
-
-@contextlib.contextmanager
-def own_priority(nice: int) -> Iterator[None]:
-    """This process at BASE_NICE + nice meanwhile, where it may (only root may raise
-    priority), and back as it was after (a test runner's process runs many sims)."""
-    before = os.getpriority(os.PRIO_PROCESS, 0)
-    _set_every_thread(max(BASE_NICE + nice, -20))
-    try:
-        yield
-    finally:
-        _set_every_thread(before)
 
 
 def free_port() -> int:
@@ -98,7 +70,7 @@ class Child:
                 # Control loops first, as a robot's service unit would run them (Nice=-10);
                 # only root may raise priority, and without it the run goes on as it is.
                 with contextlib.suppress(OSError):
-                    os.setpriority(os.PRIO_PROCESS, 0, max(BASE_NICE + nice, -20))
+                    os.nice(nice)
 
         self.proc = subprocess.Popen(
             argv,

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import os
 import sys
-import threading
 from pathlib import Path
 
-from sim.processes import CONTROL_NICE, WORLD_NICE, Child, own_priority
+from sim.processes import CONTROL_NICE, Child
 
 
 def test_a_child_has_its_own_group_and_the_control_niceness(tmp_path: Path) -> None:
@@ -25,31 +24,3 @@ def test_a_child_has_its_own_group_and_the_control_niceness(tmp_path: Path) -> N
     finally:
         child.terminate()
         child.proc.wait(10)
-
-
-def test_own_priority_moves_every_thread_of_the_process_and_puts_it_back() -> None:
-    started = threading.Event()
-    done = threading.Event()
-    tid: list[int] = []
-
-    def worker() -> None:  # a thread that already runs, as Zenoh's do
-        tid.append(threading.get_native_id())
-        started.set()
-        done.wait(30)
-
-    thread = threading.Thread(target=worker)
-    thread.start()
-    try:
-        assert started.wait(30)
-        ours = os.getpriority(os.PRIO_PROCESS, 0)
-        with own_priority(WORLD_NICE):
-            inside = {os.getpriority(os.PRIO_PROCESS, t) for t in (0, tid[0])}
-        after = {os.getpriority(os.PRIO_PROCESS, t) for t in (0, tid[0])}
-    finally:
-        done.set()
-        thread.join()
-    if os.geteuid() == 0:
-        assert inside == {max(ours + WORLD_NICE, -20)}
-    else:  # only root may raise priority
-        assert inside == {ours}
-    assert after == {ours}
