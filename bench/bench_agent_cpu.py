@@ -37,6 +37,8 @@ from typing import Any
 
 import tomli_w
 
+from sim.report import MAX_LATE_TICKS  # more late ticks than this: a saturated machine
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULT = HERE / "results" / "scale.md"
@@ -45,7 +47,6 @@ RUNS = ROOT / "runs" / "bench-agent-cpu"
 BEGIN, END = "<!-- agent-cost: begin -->", "<!-- agent-cost: end -->"
 WARM_S = 12.0  # after the world's first pose: start-up and most of the gathering are over
 WINDOW_S = 12.0
-MISSES_OK = 0.01  # more late ticks than this: the machine was saturated
 DATA = RUNS / "results.json"
 TICKS = os.sysconf("SC_CLK_TCK")
 SWARM = [sys.executable, "-m", "swarm"]
@@ -219,7 +220,7 @@ def rows(cases: tuple[Case, ...], proc: dict[str, Any], inproc: dict[str, Any]) 
 def _kept(loop: dict[str, Any]) -> str:
     """Whether the agents kept their rate: only then is their CPU what they need."""
     share = loop["deadline_misses"] / max(1, loop["ticks"])
-    return "yes" if share <= MISSES_OK else f"no ({share:.0%} late): CPU is what it got"
+    return "yes" if share <= MAX_LATE_TICKS else f"no ({share:.0%} late): CPU is what it got"
 
 
 def plot(proc: dict[str, Any], inproc: dict[str, Any]) -> None:
