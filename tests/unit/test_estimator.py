@@ -393,7 +393,12 @@ def test_the_correction_is_numpys_kalman_update_in_joseph_form(
     d2, s_inv_ours = _innovation(upper(p), (r[0], r[1], r[2]), (nu[0], nu[1], nu[2]))
     post, cov = _correct((x[0], x[1], x[2]), upper(p), (nu[0], nu[1], nu[2]), s_inv_ours, tuple(r))
 
-    assert d2 == pytest.approx(float(np.array(nu) @ s_inv @ np.array(nu)), rel=1e-7, abs=1e-12)
+    # The closed-form inverse (cofactors over the determinant) loses digits as cond(S)^2,
+    # LAPACK's as cond(S): found by hypothesis at cond 2.7e5 (r 1e-8 on a rank-one P), off
+    # by 2e-7 where numpy was off by 1e-11. The filter's S keeps R >= the mocap noise.
+    cond = float(np.linalg.cond(p + big_r))
+    rel = max(1e-7, cond * cond * np.finfo(float).eps)
+    assert d2 == pytest.approx(float(np.array(nu) @ s_inv @ np.array(nu)), rel=rel, abs=1e-12)
     np.testing.assert_allclose(post[:2], want_x[:2], rtol=1e-9, atol=1e-12)
     assert wrap_angle(post[2] - float(want_x[2])) == pytest.approx(0.0, abs=1e-9)
     np.testing.assert_allclose(cov, upper(want_p), rtol=1e-6, atol=1e-15)
@@ -419,7 +424,9 @@ def test_the_prediction_is_the_linearised_arc_of_numpys_matrices(
     c = FilterConfig()
     p = covariance(entries, 0.0)
     (x1, y1, th1), cov = _predict((0.2, -0.1, heading), upper(p), v, w, dt, c)
-    assert (x1, y1, th1) == pytest.approx(unicycle_step(0.2, -0.1, heading, v, w, dt))
+    want_x, want_y, want_th = unicycle_step(0.2, -0.1, heading, v, w, dt)
+    assert (x1, y1) == pytest.approx((want_x, want_y))
+    assert wrap_angle(th1 - want_th) == pytest.approx(0.0, abs=1e-12)  # -pi and pi alike
     if dt == 0.0:
         assert cov == upper(p)
         return
