@@ -446,9 +446,10 @@ class AgentRuntime(AgentInputs):
         self._started_at = self._now()
         k = self.keys
         subs = [
-            # Our pose for control; every robot's, frame by frame, for collision avoidance
-            # (and ours again: whichever arrives first is used). Only the newest counts: a
-            # loop that fell behind skips the stale ones.
+            # Every robot's pose, frame by frame: ours for control, the others' for collision
+            # avoidance. Ours also on its own key where the source puts it there (the mocap
+            # bridge; the world when frames are thinned): whichever arrives first is used.
+            # Only the newest counts: a loop that fell behind skips the stale ones.
             self.bus.subscribe(k.pose(self.robot), self.on_pose, latest=True),
             self.bus.subscribe(k.poses("*"), self.on_frame, latest=True),
             self.bus.subscribe(k.leader_formation, self.on_formation),

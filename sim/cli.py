@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import math
 from collections.abc import Callable
@@ -69,7 +70,9 @@ def world(
     except (ConfigError, ValueError, OSError, LookupError, TypeError) as exc:
         typer.echo(f"world: {exc}", err=True)
         raise typer.Exit(2) from None
-    output_factory: Callable[[Bus, Keys], PoseOutput] = DirectPoses
+    output_factory: Callable[[Bus, Keys], PoseOutput] = functools.partial(
+        DirectPoses, per_robot=cfg.world_puts_per_robot_poses
+    )
     if mocap == "natnet":
         from sim.natnet_mocap import natnet_output_factory
 

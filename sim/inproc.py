@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import os
 import selectors
 import signal
@@ -212,7 +213,8 @@ class InprocRun(_Run):
             for r, p in _read_starts(self.starts_path).items()
         }
         faults = self.opts.pose_faults or PoseFaultSpec()
-        world = World(MemoryBus(hub), cfg, starts, self.opts.seed, DirectPoses, faults=faults)
+        poses = functools.partial(DirectPoses, per_robot=cfg.world_puts_per_robot_poses)
+        world = World(MemoryBus(hub), cfg, starts, self.opts.seed, poses, faults=faults)
         self._add("world", world.run, world.bus)
         assert self._plan_obj is not None
         lead = cfg.leader

@@ -51,14 +51,19 @@ class PoseOutput(Protocol):
 
 
 class DirectPoses:
-    def __init__(self, bus: Bus, keys: Keys) -> None:
+    """Each frame on `poses/world`, and on every `pose/<robot>` too if `per_robot`."""
+
+    def __init__(self, bus: Bus, keys: Keys, per_robot: bool = False) -> None:
         self.bus = bus
         self.keys = keys
+        self.per_robot = per_robot
 
     def publish(
         self, frame: int, stamp: float, poses: Mapping[str, tuple[float, float, float]]
     ) -> None:
-        for key, payload in pose_frame_messages(self.keys, "world", frame, stamp, poses):
+        for key, payload in pose_frame_messages(
+            self.keys, "world", frame, stamp, poses, self.per_robot
+        ):
             self.bus.put(key, payload)
 
     def close(self) -> None:

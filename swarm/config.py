@@ -218,6 +218,11 @@ class WorldSection(_Section):
     pose_noise_m: Annotated[float, Field(ge=0)] = 0.002
     pose_noise_rad: Annotated[float, Field(ge=0)] = 0.005
     command_timeout_s: Positive = 0.5
+    # Each frame goes out once, on poses/world, which carries every robot's pose: agents
+    # read theirs from it. A second copy per robot on pose/<robot> doubled the world's,
+    # the router's and the recorder's messages for nothing an agent used (the frame comes
+    # first), and on 2 cores that cost 16 robots their ground truth (docs/scaling.md).
+    per_robot_poses: bool = False
 
 
 Point = tuple[float, float]
@@ -391,6 +396,15 @@ class SwarmConfig(_Section):
     def neighbours_of(self, name: str) -> list[str]:
         names = self.robot_names
         return [names[j] for j in graph.neighbours(self.adjacency, names.index(name))]
+
+    @property
+    def world_puts_per_robot_poses(self) -> bool:
+        """Whether the simulated world also puts each robot's pose on `pose/<robot>`.
+
+        Asked for, or needed: agents whose frames are thinned (`safety.others_pose_rate_hz`)
+        take their own pose at the full rate from that key.
+        """
+        return self.world.per_robot_poses or self.safety.others_pose_rate_hz > 0
 
     def is_informed(self, name: str) -> bool:
         return name in self.graph.informed

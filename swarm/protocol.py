@@ -291,16 +291,20 @@ def pose_frame_messages(
     frame: int,
     stamp: float,
     poses: Mapping[str, tuple[float, float, float]],
+    per_robot: bool = True,
 ) -> list[tuple[str, bytes]]:
     """One frame's messages in the order every pose source puts them (docs/protocol.md).
 
     The whole frame first, as one `poses` message (a subscriber reads every robot from it),
-    then one `pose` per robot; nothing at all for a frame with no tracked robot.
+    then, if `per_robot`, one `pose` per robot; nothing at all for a frame with no tracked
+    robot.
     """
     if not poses:
         return []
     together = PoseFrame(source=source, frame=frame, stamp=stamp, poses=dict(poses))
     out = [(keys.poses(source), encode(together))]
+    if not per_robot:
+        return out
     for name, (x, y, yaw) in poses.items():
         one = Pose(robot=name, x=x, y=y, yaw=yaw, stamp=stamp, frame=frame)
         out.append((keys.pose(name), encode(one)))
