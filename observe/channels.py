@@ -155,6 +155,10 @@ class Decoder:
     formation: tuple[float, float, float, float] | None = None
     next_scene: float = 0.0
     rejected: int = 0
+    # Robots whose pose has its own key: their /robots/<r>/pose comes from it, the rest's
+    # from the frames (the simulated world puts frames only).
+    keyed: set[str] = field(default_factory=set)
+    from_frames: dict[str, int] = field(default_factory=dict)  # robot -> frame number put
 
     def decode(self, key: str, payload: bytes) -> list[Decoded]:
         """The decoded samples of one raw sample (none for a payload that is not valid)."""
@@ -182,10 +186,18 @@ class Decoder:
         if isinstance(m, Pose):
             if m.valid:
                 self.poses[m.robot] = (m.x, m.y, m.yaw)
+            self.keyed.add(m.robot)
+            if m.frame > 0 and self.from_frames.pop(m.robot, None) == m.frame:
+                return  # this frame's pose of it is on its channel already
             body = _pose_in_frame(m.stamp, m.x, m.y, m.yaw)
             yield Decoded(f"/robots/{m.robot}/pose", "foxglove.PoseInFrame", body, m.stamp)
         elif isinstance(m, PoseFrame):
             self.poses.update(m.poses)
+            for name, (x, y, yaw) in m.poses.items():
+                if name not in self.keyed:
+                    self.from_frames[name] = m.frame
+                    body = _pose_in_frame(m.stamp, x, y, yaw)
+                    yield Decoded(f"/robots/{name}/pose", "foxglove.PoseInFrame", body, m.stamp)
             transforms = [
                 {
                     "timestamp": stamp_of(m.stamp),

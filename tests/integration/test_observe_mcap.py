@@ -206,7 +206,10 @@ def test_an_in_process_recording_of_eight_robots_is_complete_and_plots_alike(
     for channel in summary.channels.values():
         assert summary.schemas[channel.schema_id].data, channel.topic
     raw_topics = {c.topic for c in summary.channels.values() if c.metadata[ROLE_KEY] == RAW}
-    assert {f"swarm/default/pose/tb3_{i}" for i in range(1, 9)} <= raw_topics
+    assert "swarm/default/poses/world" in raw_topics
+    # The world puts frames only: each robot's pose channel is decoded from them.
+    decoded = {c.topic for c in summary.channels.values() if c.metadata[ROLE_KEY] != RAW}
+    assert {f"/robots/tb3_{i}/pose" for i in range(1, 9)} <= decoded
     assert numbered_gaps(recording) == {}
     poses = sum(
         1 for e in iter_raw(recording) if e.payload is not None and e.key.endswith("/poses/world")

@@ -28,18 +28,22 @@ CFG = parse_config(
 )
 
 
-def frame(n: int, stamp: float) -> list[tuple[str, bytes]]:
-    return pose_frame_messages(KEYS, "world", n, stamp, {"a": (0.1, 0.2, 0.3), "b": (1, 1, 0)})
+def frame(n: int, stamp: float, per_robot: bool = True) -> list[tuple[str, bytes]]:
+    poses = {"a": (0.1, 0.2, 0.3), "b": (1.0, 1.0, 0.0)}
+    return pose_frame_messages(KEYS, "world", n, stamp, poses, per_robot)
 
 
-def test_a_frame_decodes_to_transforms_poses_and_a_scene_at_ten_hertz() -> None:
+@pytest.mark.parametrize("per_robot", [True, False])
+def test_a_frame_decodes_to_transforms_poses_and_a_scene_at_ten_hertz(per_robot: bool) -> None:
+    # Each robot's pose channel once per frame, from its own key or, without one, the frame.
     d = Decoder(edges=[("a", "b")])
     topics: list[str] = []
-    for n in range(12):
-        for key, payload in frame(n, 100.0 + n / 120):
+    for n in range(1, 13):
+        for key, payload in frame(n, 100.0 + n / 120, per_robot):
             topics += [x.topic for x in d.decode(key, payload)]
     assert topics.count("/tf") == 12
     assert topics.count("/robots/a/pose") == 12
+    assert topics.count("/robots/b/pose") == 12
     assert topics.count("/scene") == 1  # 12 frames at 120 Hz span less than 0.1 s
     scene = d.scene(100.0)
     graph = next(e for e in scene["entities"] if e["id"] == "graph")
