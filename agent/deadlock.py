@@ -6,12 +6,16 @@ too small for the safety filter's own escape to act on. This monitor watches pro
 while the safety filter is changing the command, the distance to the target has not shrunk
 by `progress_m` for `stall_s`, the robot heads for a detour point for `escape_s`: to the
 right of the line to its target (every robot keeps right, so a knot unwinds like a
-roundabout instead of every robot dodging into the same gap). Pure: times are passed in.
+roundabout instead of every robot dodging into the same gap), unless another robot stands
+on that detour point and none on its mirror image to the left (a robot outside a settled
+ring, whose right is the ring). Pure: times and the others' positions are passed in.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +31,11 @@ class DeadlockParams:
     side_m: float = 0.3  # how far right of the line to the target the detour point is
     ahead_m: float = 0.1
     near_m: float = 0.05  # closer than this to the target is arrival, not a deadlock
+    # Free of the filter for this long, a stall is over. A barrier that lets go for a tick
+    # now and then does not end it: resetting then kept a robot that a settled neighbour
+    # bound every other tick from ever taking its detour (16-robot rings from random starts).
+    free_s: float = 0.5
+    taken_m: float = 0.25  # a detour point this close to another robot's centre is taken
 
 
 @dataclass(frozen=True)
@@ -36,6 +45,7 @@ class DeadlockState:
     escape_until: float = -math.inf
     detour: tuple[float, float] = (0.0, 0.0)
     escapes: int = 0
+    free_since: float | None = None  # when the filter last let go, while it still does
 
 
 def steer(
@@ -45,21 +55,38 @@ def steer(
     constrained: bool,
     state: DeadlockState,
     p: DeadlockParams = DeadlockParams(),
+    others: Iterable[tuple[float, float]] = (),
 ) -> tuple[FloatArray | None, DeadlockState]:
     """The detour point to head for instead of the target (None: follow the target)."""
     if now < state.escape_until:
         return np.array(state.detour), state
     to_target = np.asarray(target, dtype=np.float64) - np.asarray(position[:2], dtype=np.float64)
     distance = float(np.hypot(*to_target))
-    if distance < p.near_m or not constrained:
-        return None, DeadlockState(distance, now, state.escape_until, state.detour, state.escapes)
-    if distance < state.best_distance_m - p.progress_m:
-        return None, DeadlockState(distance, now, state.escape_until, state.detour, state.escapes)
+    fresh = DeadlockState(distance, now, state.escape_until, state.detour, state.escapes)
+    if distance < p.near_m or distance < state.best_distance_m - p.progress_m:
+        return None, fresh
+    if not constrained:
+        free_since = now if state.free_since is None else state.free_since
+        if now - free_since >= p.free_s:
+            return None, fresh
+        return None, dataclasses.replace(state, free_since=free_since)
+    if state.free_since is not None:
+        state = dataclasses.replace(state, free_since=None)
     if now - state.since < p.stall_s:
         return None, state
     ahead = to_target / distance
     right = np.array([ahead[1], -ahead[0]])
-    detour = np.asarray(position[:2]) + p.side_m * right + p.ahead_m * ahead
+    here = np.asarray(position[:2])
+    detour = here + p.side_m * right + p.ahead_m * ahead
+    near = [(x, y) for x, y in others]
+
+    def taken(point: FloatArray) -> bool:
+        return any(math.hypot(x - point[0], y - point[1]) < p.taken_m for x, y in near)
+
+    if near and taken(detour):
+        left = here - p.side_m * right + p.ahead_m * ahead
+        if not taken(left):
+            detour = left
     escaped = DeadlockState(
         math.inf,
         now + p.escape_s,

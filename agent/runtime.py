@@ -42,6 +42,7 @@ from tb3_driver.base import Driver
 STATUS_PERIOD_S = 0.5
 LEADER_STOP_S = 2.0  # a silent leader's reference slows to rest over this long
 SAME_COMMAND = 1e-12  # m/s and rad/s: two commands this close are one (round-off)
+ESCAPE_HOLD_S = 0.5  # how long a safety-filter escape turn, once begun, is kept
 
 
 class AgentRuntime(AgentInputs):
@@ -73,6 +74,7 @@ class AgentRuntime(AgentInputs):
         self.min_distance = -1.0
         self.deadlock = DeadlockState()
         self._constrained = False
+        self._escape_held_until = -math.inf
         self.stop_reason = ""
 
         self.envelope = Envelope.from_config(
@@ -287,7 +289,12 @@ class AgentRuntime(AgentInputs):
             return
 
         detour, self.deadlock = steer(
-            now, pose, tgt.position, self.cfg.safety.enabled and self._constrained, self.deadlock
+            now,
+            pose,
+            tgt.position,
+            self.cfg.safety.enabled and self._constrained,
+            self.deadlock,
+            others=around.values(),
         )
         if detour is not None:
             # Boxed in by the safety filter: head for a point to the right, then resume.
@@ -328,7 +335,16 @@ class AgentRuntime(AgentInputs):
             # escape (which needs a real nominal) could never act. The limited result is
             # filtered once more, so the limiter can never undo a barrier.
             others = self._others(now)
-            first = safe_command(pose, saturate_wheels(v, w, self.limits), others, self.safety)
+            holding = now < self._escape_held_until
+            first = safe_command(
+                pose, saturate_wheels(v, w, self.limits), others, self.safety, holding
+            )
+            if first.escaping and not holding:
+                # An escape turn is kept for a while once begun: decided afresh every tick,
+                # a blocked robot flipped between turning one way to escape and the other
+                # way to track, and the acceleration limit let it turn neither (seen as a
+                # robot stuck 0.29 m from its slot beside a settled neighbour, 16-robot ring).
+                self._escape_held_until = now + ESCAPE_HOLD_S
             limited = accel_limited(first.v, first.w)
             if (
                 abs(limited[0] - first.v) < SAME_COMMAND

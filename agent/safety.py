@@ -387,8 +387,13 @@ def safe_command(
     nominal: tuple[float, float],
     others: Sequence[Other],
     params: SafetyParams | None = None,
+    keep_escaping: bool = False,
 ) -> SafetyResult:
-    """The admissible (v, w) closest to the nominal, for a robot at pose (x, y, theta)."""
+    """The admissible (v, w) closest to the nominal, for a robot at pose (x, y, theta).
+
+    `keep_escaping`: the caller escaped a moment ago; while a barrier still binds, turn the
+    nominal right again even if the filtered speed is no longer below `deadlock_ratio`.
+    """
     p = params or SafetyParams()
     ahead = p.look_ahead_m
     v_n, w_n = saturate_wheels(float(nominal[0]), float(nominal[1]), p.limits)
@@ -426,7 +431,7 @@ def safe_command(
     if (
         speed_nom > MIN_NOMINAL_MPS
         and any(binding)
-        and math.hypot(*z) < p.deadlock_ratio * speed_nom
+        and (keep_escaping or math.hypot(*z) < p.deadlock_ratio * speed_nom)
     ):
         c, s = math.cos(p.escape_angle_rad), math.sin(p.escape_angle_rad)
         turned_right = (c * z_nom[0] + s * z_nom[1], -s * z_nom[0] + c * z_nom[1])

@@ -322,6 +322,20 @@ def test_head_on_deadlock_escapes_to_the_right() -> None:
     assert within_wheel_limits(r.v, r.w)
 
 
+def test_an_escape_kept_by_the_caller_turns_right_while_a_barrier_binds() -> None:
+    # A partner ahead-left at the barrier's edge: the projection keeps most of the speed, so
+    # no escape of its own; an escape the caller began a moment ago goes on, and stays safe.
+    gap = P.barrier_distance_m + 2 * P.look_ahead_m + 1e-4
+    o = Other("r", gap * math.cos(1.0), gap * math.sin(1.0), math.pi)
+    plain = safe_command((0.0, 0.0, 0.0), (0.2, 0.0), [o], P)
+    assert plain.active == ("r",) and not plain.escaping
+    kept = safe_command((0.0, 0.0, 0.0), (0.2, 0.0), [o], P, keep_escaping=True)
+    assert kept.escaping and kept.w < plain.w < 0  # further right
+    assert barrier_slack((0.0, 0.0, 0.0), (kept.v, kept.w), o, P) >= -1e-9
+    alone = safe_command((0.0, 0.0, 0.0), (0.2, 0.0), [], P, keep_escaping=True)
+    assert not alone.escaping and alone.v == pytest.approx(0.2)  # nothing binds: no turn
+
+
 def test_coincident_robots_push_apart_and_say_so() -> None:
     # Same centre (a bad pose, or a robot mistaken for another): no barrier can hold, the
     # command backs away at full speed and the result is flagged.
