@@ -47,14 +47,14 @@ def shipped_names() -> list[str]:
 BUILTIN_RADIUS_M = 0.5
 
 
-def _builtin(spec: str, robots: Sequence[str], mode: str) -> Plan:
-    radius = shapes.ring_radius(len(robots), BUILTIN_RADIUS_M)
+def _builtin(spec: str, robots: Sequence[str], mode: str, spacing: float) -> Plan:
+    radius = shapes.ring_radius(len(robots), BUILTIN_RADIUS_M, spacing)
     offsets = shapes.circle(robots, radius)
     notes: tuple[str, ...] = ()
     if radius > BUILTIN_RADIUS_M:
         notes = (
             f"{spec}: radius {radius:.3f} m so that {len(robots)} robots keep "
-            f"{shapes.SAFE_SPACING_M:.2f} m apart",
+            f"{spacing:.2f} m apart",
         )
     # From random starts, robots take the nearest slots (no paths through the ring) and the
     # leader holds the reference until they are in them.
@@ -69,6 +69,7 @@ def _builtin(spec: str, robots: Sequence[str], mode: str) -> Plan:
             notes=notes,
             gather=gather,
             min_separation_m=separation,
+            safe_spacing_m=spacing,
         )
     # The report's formation four (pi/5 rad every 3 s about (0, -0.5)), for ever.
     start = (0.0, -0.5, 0.0, 1.0)
@@ -85,6 +86,7 @@ def _builtin(spec: str, robots: Sequence[str], mode: str) -> Plan:
             notes=(*notes, "rotating-circle: step mode, pi/5 every 3 s"),
             gather=gather,
             min_separation_m=separation,
+            safe_spacing_m=spacing,
         )
     return Plan(
         name="rotating-circle",
@@ -94,6 +96,7 @@ def _builtin(spec: str, robots: Sequence[str], mode: str) -> Plan:
         notes=notes,
         gather=gather,
         min_separation_m=separation,
+        safe_spacing_m=spacing,
     )
 
 
@@ -125,7 +128,7 @@ def resolve(
     if not robots:
         raise FormationError("a formation needs at least one robot")
     if spec in builtin_names():
-        return _builtin(spec, robots, mode or "continuous")
+        return _builtin(spec, robots, mode or "continuous", shapes.standing_spacing(safety))
     path = _file_for(spec)
     if path is None:
         known = ", ".join(builtin_names() + shipped_names())

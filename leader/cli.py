@@ -14,7 +14,6 @@ import typer
 
 from leader.catalog import FormationError, builtin_names, resolve, shipped_files
 from leader.reference import Plan
-from leader.shapes import SAFE_SPACING_M
 from swarm.bus._plaintext import require_secure
 from swarm.config import ConfigError, SwarmConfig, default_config, load_config
 from swarm.process import BUS_HELP, DEFAULT_BUS, parse_bus, run_until_signal
@@ -49,7 +48,7 @@ def describe(plan: Plan) -> dict[str, object]:
         "description": plan.description,
         "gather": None if plan.gather is None else dataclasses.asdict(plan.gather),
         "min_separation_m": plan.min_separation_m if math.isfinite(plan.min_separation_m) else None,
-        "safe_spacing_m": SAFE_SPACING_M,
+        "safe_spacing_m": plan.safe_spacing_m,
     }
 
 

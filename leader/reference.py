@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from leader.gather import GatherRule
+from leader.shapes import standing_spacing
 
 Vec4 = tuple[float, float, float, float]
 ZERO4: Vec4 = (0.0, 0.0, 0.0, 0.0)
@@ -102,5 +103,7 @@ class Plan:
     description: str = ""
     # Hold xi_d(0) until the robots are in their slots (leader.gather); None: start at once.
     gather: GatherRule | None = None
-    # The closest two targets come over the whole plan (inf for one robot).
+    # The closest two targets come over the whole plan (inf for one robot), and the least
+    # they should (leader.shapes.standing_spacing of the agents' safety filter).
     min_separation_m: float = math.inf
+    safe_spacing_m: float = field(default_factory=standing_spacing)

@@ -22,6 +22,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from swarm.config import SafetySection
 from swarm.geometry import BURGER, FloatArray
 
 Offsets = dict[str, tuple[float, float]]
@@ -29,6 +30,24 @@ Offsets = dict[str, tuple[float, float]]
 # Two Burger footprints side by side and a little air: the least distance two targets of a
 # plan may come to, so that the robots holding them never touch.
 SAFE_SPACING_M = 2 * BURGER.robot_radius_m + 0.04
+
+
+def standing_spacing(safety: SafetySection | None = None) -> float:
+    """The least distance two targets of a plan may come to, with this safety filter.
+
+    The filter keeps two robots' look-ahead points `min_distance_m + 2 look_ahead_m` apart,
+    so robots standing in their slots satisfy it whatever their headings only with their
+    centres `2 look_ahead_m` further apart: 0.34 m for the shipped filter. Sized by the
+    footprints alone (0.25 m) the 16-robot built-in circle was a ring whose neighbours the
+    filter pushed out of their slots: from random starts 9-10 of 16 robots ended more than
+    1 cm off. Without the filter, the footprints.
+    """
+    s = safety if safety is not None else SafetySection()
+    if not s.enabled:
+        return SAFE_SPACING_M
+    return max(SAFE_SPACING_M, round(s.min_distance_m + 4 * s.look_ahead_m, 6))
+
+
 # Up to this many robots the closest approach is measured over every pair at once.
 ALL_PAIRS_UP_TO = 64
 

@@ -443,10 +443,11 @@ def build_plan(
     duration = timing.reference.duration_s
     assert duration is not None
     after = timing.after
-    if shapes.too_close(after.min_separation_m):
+    spacing = shapes.standing_spacing(safety)
+    if shapes.too_close(after.min_separation_m, spacing):
         notes.append(
             f"{name}: WARNING: two targets come within {after.min_separation_m:.3f} m "
-            f"(two robots need {MIN_SAFE_SEPARATION_M} m)"
+            f"(two robots need {spacing} m)"
         )
     moving_spans = [s for s, seg in zip(timing.spans, cont_segs, strict=True) if seg.moves]
     steady_after = moving_spans[0].start_s if moving_spans else None
@@ -466,6 +467,7 @@ def build_plan(
         description=spec.description,
         gather=_gather(spec),
         min_separation_m=after.min_separation_m,
+        safe_spacing_m=spacing,
     )
 
 

@@ -10,6 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from leader import shapes
+from leader.catalog import resolve
+from swarm.config import SafetySection
 from swarm.geometry import wrap_angle
 
 
@@ -83,6 +85,18 @@ def test_a_ring_sized_for_n_keeps_neighbours_the_safe_spacing_apart(n: int) -> N
     # and no larger than it must be: the least radius that keeps the spacing, or 0.5
     if radius > 0.5:
         assert shapes.too_close(shapes.min_separation(shapes.circle(names, radius * 0.99)))
+
+
+def test_standing_targets_keep_the_filters_barrier_whatever_the_headings() -> None:
+    on = SafetySection()
+    need = on.min_distance_m + 2 * on.look_ahead_m  # between the look-ahead points
+    assert shapes.standing_spacing(on) == pytest.approx(need + 2 * on.look_ahead_m)
+    assert shapes.standing_spacing(SafetySection(enabled=False)) == shapes.SAFE_SPACING_M
+    # The built-in ring of 16 is sized by it: back to back, the points still keep `need`.
+    plan = resolve("circle", [f"tb3_{i}" for i in range(1, 17)])
+    assert plan.safe_spacing_m == shapes.standing_spacing(on)
+    assert plan.min_separation_m >= plan.safe_spacing_m - 1e-9
+    assert plan.min_separation_m - 2 * on.look_ahead_m >= need - 1e-9
 
 
 def test_min_separation_is_the_closest_pair() -> None:
