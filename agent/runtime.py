@@ -297,7 +297,8 @@ class AgentRuntime(AgentInputs):
             others=around.values(),
         )
         if detour is not None:
-            # Boxed in by the safety filter: head for a point to the right, then resume.
+            # Boxed in by the safety filter: head for a point to the right (or the left, if
+            # a robot stands on the right one), then resume.
             zero = np.zeros(2)
             v, w, self.tracker_state = track(
                 pose, detour, zero, zero, self.track_gains, self.tracker_state

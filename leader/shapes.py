@@ -28,7 +28,7 @@ from swarm.geometry import BURGER, FloatArray
 Offsets = dict[str, tuple[float, float]]
 
 # Two Burger footprints side by side and a little air: the least distance two targets of a
-# plan may come to, so that the robots holding them never touch.
+# plan may come to without the safety filter, so that the robots holding them never touch.
 SAFE_SPACING_M = 2 * BURGER.robot_radius_m + 0.04
 
 
