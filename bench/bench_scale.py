@@ -279,8 +279,9 @@ FINDINGS = [
     "expression, the agent keeps the names; the second run reached 2.5 simulated s in the "
     "same budget. The metrics' minimum separation goes robot by robot in numpy (same "
     "figures).",
-    "- Also O(N) per frame, once: the world publishes N per-robot `pose/<robot>` messages "
-    "beside the frame and draws each robot's noise apart; the recorder decodes the 100 Hz "
+    "- Also O(N) per frame, once: the world draws each robot's noise apart (until "
+    "2026-12-24 it also put N per-robot `pose/<robot>` messages beside the frame); the "
+    "recorder decodes the 100 Hz "
     "ground truth (2 N vectors). Once per run: the plan check's minimum separation of the "
     "targets (`leader.shapes.closest_approach`, a k-d tree per sample above 64 robots: about "
     "1 CPU s a pass over 100 robots' 6000 samples, two passes for grid-100), and the "

@@ -171,7 +171,7 @@ class Decoder:
             # rest of the recorder, and a malformed one only fails its own conversion.
             fields = {k: v for k, v in body.items() if k not in ("schema", "type")}
             try:
-                return list(self._convert(KINDS[kind].model_construct(**fields)))
+                return list(self._convert(KINDS[kind].model_construct(**fields), key))
             except (TypeError, ValueError, KeyError, AttributeError):
                 self.rejected += 1
                 return []
@@ -180,13 +180,14 @@ class Decoder:
         except ProtocolError:
             self.rejected += 1
             return []
-        return list(self._convert(message))
+        return list(self._convert(message, key))
 
-    def _convert(self, m: Message) -> Iterable[Decoded]:
+    def _convert(self, m: Message, key: str) -> Iterable[Decoded]:
         if isinstance(m, Pose):
             if m.valid:
                 self.poses[m.robot] = (m.x, m.y, m.yaw)
-            self.keyed.add(m.robot)
+            if key.endswith(f"/pose/{m.robot}"):
+                self.keyed.add(m.robot)  # a pose on another key must not end its frames' copy
             if m.frame > 0 and self.from_frames.pop(m.robot, None) == m.frame:
                 return  # this frame's pose of it is on its channel already
             body = _pose_in_frame(m.stamp, m.x, m.y, m.yaw)

@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import asyncio
-import functools
 import json
 import math
 from collections.abc import Callable
@@ -48,7 +47,7 @@ def world(
 ) -> None:
     """Integrate every robot of the swarm file and publish poses and ground truth."""
     from sim.faults import PoseFaultSpec
-    from sim.world import DirectPoses, PoseOutput, World
+    from sim.world import PoseOutput, World
     from swarm.bus import Bus, open_bus
     from swarm.protocol import Keys
 
@@ -70,9 +69,7 @@ def world(
     except (ConfigError, ValueError, OSError, LookupError, TypeError) as exc:
         typer.echo(f"world: {exc}", err=True)
         raise typer.Exit(2) from None
-    output_factory: Callable[[Bus, Keys], PoseOutput] = functools.partial(
-        DirectPoses, per_robot=cfg.world_puts_per_robot_poses
-    )
+    output_factory: Callable[[Bus, Keys], PoseOutput] | None = None
     if mocap == "natnet":
         from sim.natnet_mocap import natnet_output_factory
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import functools
 import os
 import selectors
 import signal
@@ -41,7 +40,7 @@ from sim.faults import PoseFaultSpec
 from sim.options import SERIAL_EMULATED, SimOptions
 from sim.orchestrator import STOP_TIMEOUT_S, _Run
 from sim.processes import process_usage
-from sim.world import DirectPoses, World
+from sim.world import World
 from swarm.bus import Bus, FaultyBus, MemoryBus, MemoryHub
 from swarm.config import parse_config
 from swarm.protocol import Keys
@@ -213,8 +212,7 @@ class InprocRun(_Run):
             for r, p in _read_starts(self.starts_path).items()
         }
         faults = self.opts.pose_faults or PoseFaultSpec()
-        poses = functools.partial(DirectPoses, per_robot=cfg.world_puts_per_robot_poses)
-        world = World(MemoryBus(hub), cfg, starts, self.opts.seed, poses, faults=faults)
+        world = World(MemoryBus(hub), cfg, starts, self.opts.seed, faults=faults)
         self._add("world", world.run, world.bus)
         assert self._plan_obj is not None
         lead = cfg.leader

@@ -471,7 +471,8 @@ class _Run:
 
 
 def _refuse_close_targets(plan: dict[str, Any], allowed: bool) -> None:
-    """Robots sent to targets closer than two footprints collide or hold each other off."""
+    """Robots sent to targets closer than the plan's spacing (leader.shapes.standing_spacing:
+    two footprints, or more with the safety filter on) collide or hold each other off."""
     sep, need = plan.get("min_separation_m"), plan.get("safe_spacing_m")
     if sep is None or need is None or sep >= need - 1e-9:
         return

@@ -77,7 +77,7 @@ class World:
         config: SwarmConfig,
         starts: Mapping[str, tuple[float, float, float]],
         seed: int = 0,
-        output_factory: Callable[[Bus, Keys], PoseOutput] = DirectPoses,
+        output_factory: Callable[[Bus, Keys], PoseOutput] | None = None,
         faults: PoseFaultSpec | None = None,
     ) -> None:
         self.bus = bus
@@ -86,7 +86,12 @@ class World:
         self.plants = Plants(config.robot_names, starts, config.limits.diff_drive())
         self.rng = np.random.default_rng(seed)
         self.ticker = Ticker(config.world.rate_hz)
-        self.output = output_factory(bus, self.keys)
+        # Without a motion-capture emulator the poses go on the bus directly.
+        self.output = (
+            output_factory(bus, self.keys)
+            if output_factory is not None
+            else DirectPoses(bus, self.keys, config.world_puts_per_robot_poses)
+        )
         self.frame = 0
         self.faults = PoseFaults(faults, seed) if faults is not None and faults.active else None
         self.bumpers = (

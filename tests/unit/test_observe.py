@@ -16,7 +16,15 @@ from observe.view_model import SwarmModel
 from swarm.bus import MemoryBus
 from swarm.config import parse_config
 from swarm.progress import Progress, format_line
-from swarm.protocol import AgentState, Keys, LeaderState, Status, encode, pose_frame_messages
+from swarm.protocol import (
+    AgentState,
+    Keys,
+    LeaderState,
+    Pose,
+    Status,
+    encode,
+    pose_frame_messages,
+)
 
 KEYS = Keys("default")
 CFG = parse_config(
@@ -48,6 +56,14 @@ def test_a_frame_decodes_to_transforms_poses_and_a_scene_at_ten_hertz(per_robot:
     scene = d.scene(100.0)
     graph = next(e for e in scene["entities"] if e["id"] == "graph")
     assert len(graph["lines"][0]["points"]) == 2
+
+
+def test_a_pose_on_another_key_does_not_end_a_robots_poses_from_the_frames() -> None:
+    d = Decoder()
+    stray = encode(Pose(robot="a", x=5.0, y=5.0, yaw=0.0, stamp=100.0, frame=1))
+    d.decode(KEYS.pose("b"), stray)  # not a's key: a keeps its poses from the frames
+    topics = [x.topic for key, p in frame(2, 100.01, per_robot=False) for x in d.decode(key, p)]
+    assert topics.count("/robots/a/pose") == 1
 
 
 def test_garbage_is_recorded_raw_but_decodes_to_nothing() -> None:

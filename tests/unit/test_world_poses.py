@@ -13,12 +13,13 @@ KEYS = Keys()
 POSES = {"tb3_1": (0.1, 0.2, 0.3), "tb3_2": (1.0, -1.0, 0.0)}
 
 
-def put(per_robot: bool) -> list[tuple[str, bytes]]:
+def put(per_robot: bool | None) -> list[tuple[str, bytes]]:
     async def run() -> list[tuple[str, bytes]]:
         bus = MemoryBus()
         got: list[tuple[str, bytes]] = []
         bus.subscribe(f"{KEYS.root}/**", lambda key, payload: got.append((key, payload)))
-        DirectPoses(bus, KEYS, per_robot=per_robot).publish(7, 1.7e9, POSES)
+        out = DirectPoses(bus, KEYS) if per_robot is None else DirectPoses(bus, KEYS, per_robot)
+        out.publish(7, 1.7e9, POSES)
         for _ in range(3):
             await asyncio.sleep(0)  # the memory bus hands samples over on the loop
         return got
@@ -27,7 +28,7 @@ def put(per_robot: bool) -> list[tuple[str, bytes]]:
 
 
 def test_by_default_a_frame_goes_out_once_with_every_robot_in_it() -> None:
-    [(key, payload)] = put(per_robot=False)
+    [(key, payload)] = put(per_robot=None)
     assert key == KEYS.poses("world")
     frame = decode(payload, PoseFrame)
     assert (frame.source, frame.frame) == ("world", 7)
