@@ -77,16 +77,12 @@ def steer(
     ahead = to_target / distance
     right = np.array([ahead[1], -ahead[0]])
     here = np.asarray(position[:2])
-    detour = here + p.side_m * right + p.ahead_m * ahead
-    near = [(x, y) for x, y in others]
-
-    def taken(point: FloatArray) -> bool:
-        return any(math.hypot(x - point[0], y - point[1]) < p.taken_m for x, y in near)
-
-    if near and taken(detour):
-        left = here - p.side_m * right + p.ahead_m * ahead
-        if not taken(left):
-            detour = left
+    others_xy = list(others)
+    sides = [here + side * p.side_m * right + p.ahead_m * ahead for side in (1.0, -1.0)]
+    free = [
+        d for d in sides if all(math.hypot(x - d[0], y - d[1]) >= p.taken_m for x, y in others_xy)
+    ]
+    detour = free[0] if free else sides[0]  # right if free, else left if free, else right
     escaped = DeadlockState(
         math.inf,
         now + p.escape_s,

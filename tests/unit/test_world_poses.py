@@ -20,8 +20,9 @@ def put(per_robot: bool | None) -> list[tuple[str, bytes]]:
         bus.subscribe(f"{KEYS.root}/**", lambda key, payload: got.append((key, payload)))
         out = DirectPoses(bus, KEYS) if per_robot is None else DirectPoses(bus, KEYS, per_robot)
         out.publish(7, 1.7e9, POSES)
-        for _ in range(3):
-            await asyncio.sleep(0)  # the memory bus hands samples over on the loop
+        # The memory bus hands each sample over in a callback scheduled with call_soon: one
+        # pass of the loop runs every one scheduled before it.
+        await asyncio.sleep(0)
         return got
 
     return asyncio.run(run())
