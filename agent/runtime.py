@@ -3,9 +3,12 @@
 Every input is decoded and checked when it arrives (on the loop, handed over by the bus;
 the handlers are `agent.inputs`), stored with its local receive time, and only read at the
 next tick: the tick never waits for I/O. Rejected payloads and stale or replayed messages
-are counted in status. Ages are
-measured on this machine's monotonic clock from receipt, so no clock sync between robots is
-needed for control (message stamps are wall-clock, for logs and metrics).
+are counted in status. Ages are measured on this machine's monotonic clock from receipt,
+plus the time the message spent on its way there, read from its wall-clock stamp and bounded
+by `estimator.max_latency_s` (as the pose's latency is): the consensus extrapolates every
+state over its age, and on two loaded cores the way from one agent to the next took long
+enough that a turning ring of 16, each robot up to four hops from the informed one, trailed
+its slots by 6-10 cm. A clock that is off costs at most that bound of extrapolation.
 """
 
 from __future__ import annotations
@@ -122,6 +125,11 @@ class AgentRuntime(AgentInputs):
 
     # ---- the control tick ----
 
+    def _age(self, held: float, now: float, stamp: float) -> float:
+        """A message's age: `held` since receipt plus its bounded transit (module docstring)."""
+        transit = wall_clock_at(now) - stamp - held
+        return held + min(max(transit, 0.0), self.cfg.estimator.max_latency_s)
+
     def _neighbour_inputs(self, now: float) -> list[Neighbour]:
         out = []
         for who in self.neighbours:
@@ -133,7 +141,7 @@ class AgentRuntime(AgentInputs):
                 continue
             m = rec.message
             assert isinstance(m, AgentState)
-            out.append(Neighbour(m.xi, m.xi_rate, age, m.xi_accel))
+            out.append(Neighbour(m.xi, m.xi_rate, self._age(age, now, m.stamp), m.xi_accel))
         return out
 
     def _leader_input(self, now: float) -> Neighbour | None:
@@ -141,7 +149,7 @@ class AgentRuntime(AgentInputs):
             return None
         m = self.leader.message
         assert isinstance(m, LeaderState)
-        age = now - self.leader.at
+        age = self._age(now - self.leader.at, now, m.stamp)
         horizon = self.cfg.timeouts.leader_extrapolate_s
         weight = self.cfg.control.leader_weight
         if age <= horizon:
@@ -172,7 +180,7 @@ class AgentRuntime(AgentInputs):
                 continue
             # A live agent with a fresh pose avoids us too: it takes half of each barrier.
             cooperative = who in self.alive and age <= self.cfg.timeouts.pose_s
-            velocity = None if cooperative else self.motion.velocity(who, now)
+            velocity = self.motion.velocity(who, now)
             out.append(Other(who, m.x, m.y, m.yaw, velocity, cooperative))
         return out
 

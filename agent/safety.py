@@ -12,13 +12,20 @@ Theory of operation.
   it back up from below. Each robot enforces its share, a half-plane on its own u_i
   (d = q_i - q_j below). Cooperative others (agents of this swarm, running this same
   filter) share the pair's condition equally, 2 d . u_i >= -gamma h / 2: the two halves
-  add up to the pair's condition, and no velocity estimate is needed, so the guarantee
-  does not depend on one. (Sharing it about both robots' current velocities instead, as
-  ORCA does, would let robots that move together stay closer; in closed-loop runs it made
-  the problem infeasible in crowds and bought no speed once the symmetry is broken, so it
-  was left out.) Others that do not cooperate (stopped, lost or unknown robots) are this
-  robot's whole responsibility and are assumed to keep their last known point velocity
-  (from `MotionTracker`), or to stand still when it is unknown:
+  add up to the pair's condition whatever either robot does next. That share alone stops
+  a robot from following one that drives away: at 0.4 m it may close in at no more than
+  about 0.1 m/s, so a ring of 16 turning at 0.17 m/s fell apart. A cooperative other's
+  measured retreat, 2 d . u_j < 0, is therefore added to the share (less `RETREAT_NOISE_MPS`
+  per metre of d, so that the pose noise of a robot standing still buys nothing): the robot
+  behind may close in as fast as the one ahead pulls away, plus its share. Only a retreat
+  loosens the bound; an approaching other is left to its own half, as before. If the one
+  ahead brakes, the follower's bound tightens as the measurement sees it (about half the
+  velocity window late), while the one ahead is never made to keep going. (Sharing the
+  pair's condition about both robots' current velocities, as ORCA does, would also oblige
+  the robot ahead to keep its speed; in closed-loop runs it made the problem infeasible in
+  crowds, so it was left out.) Others that do not cooperate (stopped, lost or unknown
+  robots) are this robot's whole responsibility and are assumed to keep their last known
+  point velocity (from `MotionTracker`), or to stand still when it is unknown:
   2 d . u_i >= -gamma h + 2 d . u_j.
 - The wheel limits |v +- w L/2| <= max wheel speed, |v| <= max_linear, |w| <= max_angular
   are half-planes in z too, and always hard. The command is the solution of
@@ -63,6 +70,7 @@ FEAS_TOL = 1e-9  # m/s on unit-normal rows: round-off allowance when checking a 
 ACTIVE_TOL = 1e-6  # a constraint within this of its bound counts as active
 _PARALLEL = 1e-12
 MIN_NOMINAL_MPS = 0.01  # a nominal point speed below this is a stop, not a deadlock
+RETREAT_NOISE_MPS = 0.02  # twice the measured velocity's noise over the shipped window
 
 # The swarm file's models hold the defaults; these classes only read them.
 _SHIPPED = SafetySection()
@@ -141,7 +149,7 @@ class Other:
     y: float
     yaw: float
     # World-frame velocity of its look-ahead point (m/s), when known: a non-cooperative
-    # robot is assumed to keep it; a cooperative one avoids by itself and it is not used.
+    # robot is assumed to keep it; a cooperative one's retreat loosens this robot's share.
     velocity: tuple[float, float] | None = None
     cooperative: bool = True
 
@@ -150,7 +158,8 @@ class MotionTracker:
     """Point velocities of the others, by differencing their poses across a short window.
 
     The window (`safety.velocity_window_s`) trades noise for lag: with 2 mm pose noise a
-    single 8 ms frame difference would be +- 0.35 m/s, over 0.1 s it is about 0.03 m/s.
+    single 8 ms frame difference would be +- 0.35 m/s, over 0.1 s it is about 0.03 m/s and
+    over the shipped 0.3 s about 0.01 m/s, below the retreat a follower is credited with.
     """
 
     def __init__(
@@ -166,8 +175,8 @@ class MotionTracker:
 
     def observe(self, name: str, x: float, y: float, yaw: float, t: float) -> None:
         # Poses are kept as they came and turned into look-ahead points only when a velocity
-        # is asked for: every robot in range arrives at the mocap rate, and only the window's
-        # two ends of the few non-cooperative ones are ever used.
+        # is asked for: every robot arrives at the mocap rate, and only the window's two
+        # ends of the robots in range are ever used.
         track = self._tracks.setdefault(name, deque())
         if track and t <= track[-1][0]:
             return  # out of order or repeated
@@ -360,6 +369,11 @@ def barrier_halfplanes(
         h = dx * dx + dy * dy - keep2
         if o.cooperative:
             bound = -0.5 * gamma * h
+            if o.velocity is not None:
+                # Plus the other's own retreat (docstring): the robot behind may follow.
+                retreat = dx * o.velocity[0] + dy * o.velocity[1]
+                noise = RETREAT_NOISE_MPS * math.sqrt(dx * dx + dy * dy)
+                bound += 2.0 * min(0.0, retreat + noise)
         else:
             vx, vy = o.velocity or (0.0, 0.0)
             bound = -gamma * h + 2.0 * (dx * vx + dy * vy)

@@ -185,7 +185,7 @@ class SafetySection(_Section):
     # Kept between a robot's body and the arena's walls and obstacles, beyond its radius
     # (less than the planners' margin, so the filter does not fight a planned path).
     obstacle_clearance_m: NonNegative = 0.01
-    velocity_window_s: Positive = 0.1
+    velocity_window_s: Positive = 0.3
     # If > 0, pose frames (every robot) reach an agent at most this often (Zenoh ingress
     # downsampling; its own pose always at the full mocap rate). Off by default: on an
     # overloaded host it removes collisions but a crossing's knot takes longer to untie

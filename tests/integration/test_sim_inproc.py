@@ -123,6 +123,20 @@ def test_a_ring_of_16_on_its_nearest_neighbours_settles_from_random_starts(
     assert set(degree.values()) <= {3, 4} and graph["informed"] == ["tb3_1"]
 
 
+def test_a_ring_of_16_gathers_then_turns_a_lap_within_3cm(tmp_path: Path) -> None:
+    # Issue 11's rotating ring: 16 robots from random starts gather, then the ring turns one
+    # lap about its centre and stops. Each robot follows the one ahead of it, 0.47 m away,
+    # which the safety filter's share alone would not let it do at the ring's speed.
+    scenario = Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "rotating-ring16.toml"
+    out = tmp_path / "run"
+    m = inproc(out, "--robots", "16", "--formation", str(scenario), "--duration", "85")
+    assert_contract(m, out, 16)
+    assert m["summary"]["steady_max_error_m"] <= 0.03, m["summary"]
+    assert m["summary"]["collisions"] == 0
+    assert m["summary"]["min_separation_m"] >= 0.2
+    assert m["summary"]["final_error_max_m"] <= 0.01
+
+
 def test_process_only_options_are_refused(tmp_path: Path) -> None:
     res = subprocess.run(
         [*SIM, "--out", str(tmp_path), "--no-live", "--kill", "tb3_1@2"],

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog, minimize
 
 from agent.safety import (
+    RETREAT_NOISE_MPS,
     MotionTracker,
     Other,
     SafetyParams,
@@ -95,6 +96,9 @@ def barrier_slack(
     )
     if o.cooperative:
         bound = -0.5 * p.gamma * h
+        if o.velocity is not None:  # its retreat beyond the noise, added to the share
+            retreat = float(d @ np.array(o.velocity)) + RETREAT_NOISE_MPS * float(np.hypot(*d))
+            bound += 2.0 * min(0.0, retreat)
     else:
         vel = np.zeros(2) if o.velocity is None else np.array(o.velocity)
         bound = -p.gamma * h + 2.0 * float(d @ vel)
@@ -309,6 +313,60 @@ def test_a_fast_non_cooperative_robot_is_avoided_by_this_one() -> None:
     assert a.v == 0.0 and not a.modified  # static pair, plain half: standing still is fine
     assert b.v < 0 and b.modified
     assert barrier_slack((0.0, 0.0, 0.0), (b.v, b.w), blind, P) >= -1e-9
+
+
+def test_a_robot_may_follow_a_cooperative_one_that_drives_away() -> None:
+    # Both heading +x, 0.4 m apart (points 0.4 m, D 0.28 m): the plain share lets the one
+    # behind close in at about 0.1 m/s; the one ahead driving away at 0.17 m/s lets it keep
+    # 0.17 m/s, which leaves their distance as it is.
+    def behind(velocity: tuple[float, float] | None) -> float:
+        o = Other("ahead", 0.4, 0.0, 0.0, velocity=velocity, cooperative=True)
+        return safe_command((0.0, 0.0, 0.0), (0.17, 0.0), [o], P).v
+
+    share_only = behind(None)
+    assert 0.05 < share_only < 0.12
+    assert behind((0.17, 0.0)) == pytest.approx(0.17)
+    # Pose noise of a robot standing still buys nothing, and an approaching robot or one
+    # crossing sideways does not tighten the share.
+    for velocity in ((0.5 * RETREAT_NOISE_MPS, 0.0), (-0.1, 0.0), (0.0, 0.1)):
+        assert behind(velocity) == pytest.approx(share_only)
+
+
+def test_a_follower_keeps_its_distance_when_the_one_ahead_brakes() -> None:
+    # Two cooperative robots in a line, both filtered at 50 Hz on what MotionTracker measures
+    # from 2 mm-noisy poses: the one ahead drives at 0.17 m/s, then brakes at 1 m/s^2 to a
+    # stop; the one behind, 0.36 m back, asks for 0.17 m/s all along. It keeps up while the
+    # one ahead drives (the share alone would allow about 0.07 m/s), and their points never
+    # come within the barrier's distance, braking included.
+    rng = np.random.default_rng(3)
+    dt, window = 0.02, parse_config(default_config(2)).safety.velocity_window_s
+    tracker = {
+        "ahead": MotionTracker(P.look_ahead_m, window),
+        "behind": MotionTracker(P.look_ahead_m, window),
+    }
+    x = {"ahead": 0.36, "behind": 0.0}
+    v = {"ahead": 0.17, "behind": 0.17}
+    gaps, speeds_behind = [], []
+    for k in range(400):
+        t = k * dt
+        for me, other in (("ahead", "behind"), ("behind", "ahead")):
+            tracker[me].observe(
+                other, x[other] + rng.normal(0, 0.002), rng.normal(0, 0.002), 0.0, t
+            )
+        want_ahead = 0.17 if t < 3.0 else max(0.0, v["ahead"] - 1.0 * dt)
+        cmd = {}
+        for me, other, want in (("ahead", "behind", want_ahead), ("behind", "ahead", 0.17)):
+            o = Other(other, x[other], 0.0, 0.0, tracker[me].velocity(other, t), True)
+            cmd[me] = safe_command((x[me], 0.0, 0.0), (want, 0.0), [o], P).v
+        for me in x:
+            v[me] = cmd[me]
+            x[me] += v[me] * dt
+        gaps.append(x["ahead"] - x["behind"])
+        if 1.0 < t < 3.0:
+            speeds_behind.append(v["behind"])
+    assert min(speeds_behind) > 0.15
+    assert v["ahead"] == 0.0 and v["behind"] == pytest.approx(0.0, abs=1e-3)
+    assert min(gaps) >= P.barrier_distance_m
 
 
 def test_head_on_deadlock_escapes_to_the_right() -> None:
