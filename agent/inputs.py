@@ -156,6 +156,10 @@ class AgentInputs:
         mine = msg.poses.get(self.robot)
         cut = None if mine is None or self.goal.state in FOLLOWING else self._frame_cut_m
         now = self._frame_at
+        # When the frame was taken, for the others' velocities: receipt times bunch up when
+        # frames arrive in bursts, and a difference over them would read a robot as faster.
+        latency = min(max(wall_time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
+        taken = now - latency
         for who, (x, y, yaw) in msg.poses.items():
             if who not in names:
                 self.counters.spoofed += 1
@@ -175,7 +179,7 @@ class AgentInputs:
                     if self.others.pop(who, None) is not None:
                         self.motion.forget(who)  # no ghost of it where it left the cut
                     continue
-            self._take_other(key, who, x, y, yaw, msg.frame, now)
+            self._take_other(key, who, x, y, yaw, msg.frame, now, taken)
 
     def _replayed(self, key: str, who: str, frame: int, now: float) -> bool:
         """Not newer than the last frame taken from this key, which is still fresh.
@@ -193,7 +197,15 @@ class AgentInputs:
         return False
 
     def _take_other(
-        self, key: str, who: str, x: float, y: float, yaw: float, frame: int, now: float
+        self,
+        key: str,
+        who: str,
+        x: float,
+        y: float,
+        yaw: float,
+        frame: int,
+        now: float,
+        taken: float,
     ) -> None:
         """Another robot, for the safety filter: kept cheap, the swarm's every frame comes here."""
         absurd = self.envelope.check_pose(x, y)
@@ -206,7 +218,7 @@ class AgentInputs:
         if old is not None and 0 < frame <= old.frame and now - old.at < self.cfg.timeouts.pose_s:
             return  # this frame came first by another source's key: nothing new
         self.others[who] = Sighting(x, y, yaw, frame, now)
-        self.motion.observe(who, x, y, yaw, now)
+        self.motion.observe(who, x, y, yaw, taken)
 
     def _take_pose(self, key: str, msg: Pose) -> None:
         """Our own pose, from its key or a frame: it feeds the filter."""

@@ -278,6 +278,33 @@ def test_a_frame_under_another_sources_key_is_spoofed_and_an_unnumbered_one_not_
     asyncio.run(main())
 
 
+def test_the_others_velocities_are_timed_by_when_their_frames_were_taken() -> None:
+    # A robot driving at 0.2 m/s, seen in two frames; the second spent 80 ms on its way.
+    # Timed by receipt, its velocity would read about a third slow (and frames that arrive
+    # in a burst, fast); timed by the frame's stamp (latency bounded), it reads 0.2 m/s.
+    def frame(number: int, x: float, late: float) -> bytes:
+        poses = {"tb3_3": (x, 0.0, 0.0)}
+        return encode(
+            PoseFrame(source="mocap", frame=number, stamp=time.time() - late, poses=poses)
+        )
+
+    async def main() -> None:
+        async with running() as (rt, _driver, _world):
+            loop = asyncio.get_running_loop()
+            t0 = loop.time()
+            rt.on_frame(KEYS.poses("mocap"), frame(1, 0.5, 0.0))
+            while loop.time() < t0 + 0.25:
+                await asyncio.sleep(0.01)
+            late = 0.08
+            t1 = loop.time()
+            rt.on_frame(KEYS.poses("mocap"), frame(2, 0.5 + 0.2 * (t1 - late - t0), late))
+            velocity = rt.motion.velocity("tb3_3", loop.time())
+            assert velocity is not None
+            assert velocity == pytest.approx((0.2, 0.0), abs=0.005)
+
+    asyncio.run(main())
+
+
 def test_a_source_that_restarts_its_frame_numbers_is_followed_once_the_old_ones_are_stale() -> None:
     async def main() -> None:
         async with running() as (rt, _driver, _world):
