@@ -35,7 +35,7 @@ from swarm.protocol import (
     ProtocolError,
     decode,
 )
-from swarm.ticker import wall_time, wall_time_ns
+from swarm.ticker import bounded_transit, wall_time, wall_time_ns
 
 FRAMES_SEEN_MAX = 256
 # Past the safety filter's sensing range, how much further others are still taken from a
@@ -158,8 +158,9 @@ class AgentInputs:
         now = self._frame_at
         # When the frame was taken, for the others' velocities: receipt times bunch up when
         # frames arrive in bursts, and a difference over them would read a robot as faster.
-        latency = min(max(wall_time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
-        taken = now - latency
+        captured_at = now - bounded_transit(
+            msg.stamp, wall_time(), self.cfg.estimator.max_latency_s
+        )
         for who, (x, y, yaw) in msg.poses.items():
             if who not in names:
                 self.counters.spoofed += 1
@@ -179,7 +180,7 @@ class AgentInputs:
                     if self.others.pop(who, None) is not None:
                         self.motion.forget(who)  # no ghost of it where it left the cut
                     continue
-            self._take_other(key, who, x, y, yaw, msg.frame, now, taken)
+            self._take_other(key, who, x, y, yaw, msg.frame, now, captured_at)
 
     def _replayed(self, key: str, who: str, frame: int, now: float) -> bool:
         """Not newer than the last frame taken from this key, which is still fresh.
@@ -205,7 +206,7 @@ class AgentInputs:
         yaw: float,
         frame: int,
         now: float,
-        taken: float,
+        captured_at: float,
     ) -> None:
         """Another robot, for the safety filter: kept cheap, the swarm's every frame comes here."""
         absurd = self.envelope.check_pose(x, y)
@@ -218,7 +219,7 @@ class AgentInputs:
         if old is not None and 0 < frame <= old.frame and now - old.at < self.cfg.timeouts.pose_s:
             return  # this frame came first by another source's key: nothing new
         self.others[who] = Sighting(x, y, yaw, frame, now)
-        self.motion.observe(who, x, y, yaw, taken)
+        self.motion.observe(who, x, y, yaw, captured_at)
 
     def _take_pose(self, key: str, msg: Pose) -> None:
         """Our own pose, from its key or a frame: it feeds the filter."""
@@ -240,7 +241,7 @@ class AgentInputs:
         self.pose = Received(msg, now)
         self.refusals.accept("pose")
         # The pose was taken `latency` ago (source stamp, bounded: clocks may differ).
-        latency = min(max(wall_time() - msg.stamp, 0.0), self.cfg.estimator.max_latency_s)
+        latency = bounded_transit(msg.stamp, wall_time(), self.cfg.estimator.max_latency_s)
         self.pose_filter.update(msg.x, msg.y, msg.yaw, now - latency)
 
     def on_state(self, key: str, payload: bytes) -> None:

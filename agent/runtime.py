@@ -6,9 +6,8 @@ next tick: the tick never waits for I/O. Rejected payloads and stale or replayed
 are counted in status. Ages are measured on this machine's monotonic clock from receipt,
 plus the time the message spent on its way there, read from its wall-clock stamp and bounded
 by `estimator.max_latency_s` (as the pose's latency is): the consensus extrapolates every
-state over its age, and on two loaded cores the way from one agent to the next took long
-enough that a turning ring of 16, each robot up to four hops from the informed one, trailed
-its slots by 6-10 cm. A clock that is off costs at most that bound of extrapolation.
+state over its age, and on a loaded machine the transit is a good part of it
+(docs/scaling.md). A clock that is off costs at most that bound of extrapolation.
 """
 
 from __future__ import annotations
@@ -39,7 +38,7 @@ from swarm.protocol import (
     Status,
     encode,
 )
-from swarm.ticker import Ticker, wall_clock_at, wall_time, wall_time_ns
+from swarm.ticker import Ticker, bounded_transit, wall_clock_at, wall_time, wall_time_ns
 from tb3_driver.base import Driver
 
 STATUS_PERIOD_S = 0.5
@@ -125,10 +124,11 @@ class AgentRuntime(AgentInputs):
 
     # ---- the control tick ----
 
-    def _age(self, held: float, now: float, stamp: float) -> float:
-        """A message's age: `held` since receipt plus its bounded transit (module docstring)."""
-        transit = wall_clock_at(now) - stamp - held
-        return held + min(max(transit, 0.0), self.cfg.estimator.max_latency_s)
+    def _age(self, received_at: float, now: float, stamp: float) -> float:
+        """A message's age: the time since its receipt plus its bounded transit (module
+        docstring)."""
+        bound = self.cfg.estimator.max_latency_s
+        return now - received_at + bounded_transit(stamp, wall_clock_at(received_at), bound)
 
     def _neighbour_inputs(self, now: float) -> list[Neighbour]:
         out = []
@@ -141,7 +141,7 @@ class AgentRuntime(AgentInputs):
                 continue
             m = rec.message
             assert isinstance(m, AgentState)
-            out.append(Neighbour(m.xi, m.xi_rate, self._age(age, now, m.stamp), m.xi_accel))
+            out.append(Neighbour(m.xi, m.xi_rate, self._age(rec.at, now, m.stamp), m.xi_accel))
         return out
 
     def _leader_input(self, now: float) -> Neighbour | None:
@@ -149,7 +149,7 @@ class AgentRuntime(AgentInputs):
             return None
         m = self.leader.message
         assert isinstance(m, LeaderState)
-        age = self._age(now - self.leader.at, now, m.stamp)
+        age = self._age(self.leader.at, now, m.stamp)
         horizon = self.cfg.timeouts.leader_extrapolate_s
         weight = self.cfg.control.leader_weight
         if age <= horizon:

@@ -13,14 +13,19 @@ Theory of operation.
   (d = q_i - q_j below). Cooperative others (agents of this swarm, running this same
   filter) share the pair's condition equally, 2 d . u_i >= -gamma h / 2: the two halves
   add up to the pair's condition whatever either robot does next. That share alone stops
-  a robot from following one that drives away: at 0.4 m it may close in at no more than
-  about 0.1 m/s, so a ring of 16 turning at 0.17 m/s fell apart. A cooperative other's
-  measured retreat, 2 d . u_j < 0, is therefore added to the share (less `RETREAT_NOISE_MPS`
-  per metre of d, so that the pose noise of a robot standing still buys nothing): the robot
-  behind may close in as fast as the one ahead pulls away, plus its share. Only a retreat
-  loosens the bound; an approaching other is left to its own half, as before. If the one
-  ahead brakes, the follower's bound tightens as the measurement sees it (about half the
-  velocity window late), while the one ahead is never made to keep going. (Sharing the
+  a robot from following one that drives away: 0.47 m behind it may close in at no more
+  than about 0.15 m/s, so a ring of 16 turning at 0.16 m/s fell apart. A cooperative
+  other's measured retreat, 2 d . u_j < 0, is therefore added to the share (less
+  `RETREAT_NOISE_MPS` per metre of d, so that the pose noise of a robot standing still buys
+  almost nothing, and capped at the top speed, so that a glitch in a pose buys no more): the
+  robot behind may close in as fast as the one ahead pulls away, plus its share. Only a
+  retreat loosens the bound; an approaching other is left to its own half, as before. The
+  guarantee then holds while the measured retreats are no larger than the real ones: if the
+  one ahead brakes, the follower's bound tightens as the measurement sees it (half the
+  velocity window, plus the frame's latency and a tick, late: at 0.17 m/s a few cm of the
+  margin between D and `min_distance_m`), and two robots driving apart credit each other,
+  so if both turned back at once they could use both credits for as long. The one ahead is
+  never made to keep going. (Sharing the
   pair's condition about both robots' current velocities, as ORCA does, would also oblige
   the robot ahead to keep its speed; in closed-loop runs it made the problem infeasible in
   crowds, so it was left out.) Others that do not cooperate (stopped, lost or unknown
@@ -70,7 +75,9 @@ FEAS_TOL = 1e-9  # m/s on unit-normal rows: round-off allowance when checking a 
 ACTIVE_TOL = 1e-6  # a constraint within this of its bound counts as active
 _PARALLEL = 1e-12
 MIN_NOMINAL_MPS = 0.01  # a nominal point speed below this is a stop, not a deadlock
-RETREAT_NOISE_MPS = 0.02  # twice the measured velocity's noise over the shipped window
+# Twice the measured velocity's noise for the shipped window (0.3 s) and 2 mm poses: a
+# shorter window or noisier poses would need more.
+RETREAT_NOISE_MPS = 0.02
 
 # The swarm file's models hold the defaults; these classes only read them.
 _SHIPPED = SafetySection()
@@ -174,9 +181,11 @@ class MotionTracker:
         self._tracks: dict[str, deque[tuple[float, float, float, float]]] = {}
 
     def observe(self, name: str, x: float, y: float, yaw: float, t: float) -> None:
+        """A pose taken at `t` (the agent's loop clock: when the frame was taken, not when
+        it came); `velocity`'s `now` and its age limit are on the same clock."""
         # Poses are kept as they came and turned into look-ahead points only when a velocity
         # is asked for: every robot arrives at the mocap rate, and only the window's two
-        # ends of the robots in range are ever used.
+        # ends of the robots the agent keeps (in its frame cut) are ever used.
         track = self._tracks.setdefault(name, deque())
         if track and t <= track[-1][0]:
             return  # out of order or repeated
@@ -371,9 +380,9 @@ def barrier_halfplanes(
             bound = -0.5 * gamma * h
             if o.velocity is not None:
                 # Plus the other's own retreat (docstring): the robot behind may follow.
-                retreat = dx * o.velocity[0] + dy * o.velocity[1]
-                noise = RETREAT_NOISE_MPS * math.sqrt(dx * dx + dy * dy)
-                bound += 2.0 * min(0.0, retreat + noise)
+                gap = math.sqrt(dx * dx + dy * dy)
+                closing = dx * o.velocity[0] + dy * o.velocity[1] + RETREAT_NOISE_MPS * gap
+                bound += 2.0 * min(0.0, max(closing, -p.limits.max_linear_mps * gap))
         else:
             vx, vy = o.velocity or (0.0, 0.0)
             bound = -gamma * h + 2.0 * (dx * vx + dy * vy)

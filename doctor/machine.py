@@ -15,8 +15,10 @@ What is checked, in this order:
 - the clock offset to the other members, only with `--clock-window S`: the doctor listens
   to their status messages for S seconds and compares each message's stamp (the sender's
   wall clock) with this machine's clock on receipt. The smallest difference per member
-  bounds the offset from above by the one-way latency. Control does not depend on it
-  (agents age their inputs on their own monotonic clock), logs and run metrics do.
+  bounds the offset from above by the one-way latency. Control is safe without it
+  (agents age their inputs on their own monotonic clock and trust a stamp for at most
+  `estimator.max_latency_s` of transit), but exact only with it; logs and run metrics
+  need it.
 
 Later checks are skipped when an earlier one they depend on failed.
 """

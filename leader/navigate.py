@@ -23,10 +23,12 @@ s * rho + the robot's radius + a margin, rho the template's radius (its farthest
 
 The spacing robots can hold while driving. Each agent's safety filter (agent/safety.py, a
 control barrier function h = |q_i - q_j|^2 - D^2 on points ahead of the axles) takes its
-share of every pair's condition without the other robot's velocity: 2 d . u_i >= -gamma h /
-2, d = q_i - q_j. A robot driving at v behind a neighbour c away (d against its motion) is
-held back unless 2 c v <= gamma (c^2 - D^2) / 2, i.e. c >= 2 v / gamma + sqrt((2 v /
-gamma)^2 + D^2): 0.42 m at 0.12 m/s with the shipped gamma 2 and D 0.28 m. A formation
+share of every pair's condition, 2 d . u_i >= -gamma h / 2, d = q_i - q_j, loosened by the
+other's measured retreat. Without that credit (a neighbour whose retreat is not measured
+yet, one that is slowing) a robot driving at v behind a neighbour c away (d against its
+motion) is held back unless 2 c v <= gamma (c^2 - D^2) / 2, i.e. c >= 2 v / gamma +
+sqrt((2 v / gamma)^2 + D^2): 0.42 m at 0.12 m/s with the shipped gamma 2 and D 0.28 m. The
+plan keeps to it, which the credit makes conservative. A formation
 shrunk below that spacing lags behind its targets, and a converging ring of 8 turns into the
 filter's roundabout (its deadlock escape) in the door; so the plan keeps that spacing, plus
 `SPACING_SLACK_M` for the tracking error, at the segment's speed.

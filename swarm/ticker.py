@@ -86,6 +86,13 @@ def wall_time_ns() -> int:
     return int(clock() * 1e9) if clock is not None else time.time_ns()
 
 
+def bounded_transit(stamp: float, received_wall: float, bound: float) -> float:
+    """How long a message stamped `stamp` (its sender's wall clock) took to arrive at
+    `received_wall` (this machine's), kept within [0, bound]: a clock that is off then costs
+    at most `bound`."""
+    return min(max(received_wall - stamp, 0.0), bound)
+
+
 def wall_clock_at(loop_time: float) -> float:
     """The wall-clock time (as `wall_time()`) of an instant on the running loop's clock.
 

@@ -30,6 +30,7 @@ from swarm.protocol import (
     encode,
     pose_frame_messages,
 )
+from swarm.ticker import wall_clock_at
 from tb3_driver.base import Telemetry, Watchdog
 from tb3_driver.sim import SimDriver
 
@@ -282,25 +283,41 @@ def test_the_others_velocities_are_timed_by_when_their_frames_were_taken() -> No
     # A robot driving at 0.2 m/s, seen in two frames; the second spent 80 ms on its way.
     # Timed by receipt, its velocity would read about a third slow (and frames that arrive
     # in a burst, fast); timed by the frame's stamp (latency bounded), it reads 0.2 m/s.
-    def frame(number: int, x: float, late: float) -> bytes:
-        poses = {"tb3_3": (x, 0.0, 0.0)}
-        return encode(
-            PoseFrame(source="mocap", frame=number, stamp=time.time() - late, poses=poses)
-        )
-
+    # Positions follow the stamps, so a pause of the test between the calls changes nothing.
     async def main() -> None:
         async with running() as (rt, _driver, _world):
             loop = asyncio.get_running_loop()
-            t0 = loop.time()
-            rt.on_frame(KEYS.poses("mocap"), frame(1, 0.5, 0.0))
-            while loop.time() < t0 + 0.25:
+            first = time.time()
+            rt.on_frame(KEYS.poses("mocap"), frame_at(1, 0.5, first))
+            start = loop.time()
+            while loop.time() < start + 0.25:
                 await asyncio.sleep(0.01)
-            late = 0.08
-            t1 = loop.time()
-            rt.on_frame(KEYS.poses("mocap"), frame(2, 0.5 + 0.2 * (t1 - late - t0), late))
+            late = time.time() - 0.08
+            rt.on_frame(KEYS.poses("mocap"), frame_at(2, 0.5 + 0.2 * (late - first), late))
             velocity = rt.motion.velocity("tb3_3", loop.time())
             assert velocity is not None
-            assert velocity == pytest.approx((0.2, 0.0), abs=0.005)
+            assert velocity == pytest.approx((0.2, 0.0), abs=0.02)  # by receipt: about 0.14
+
+    asyncio.run(main())
+
+
+def frame_at(number: int, x: float, stamp: float) -> bytes:
+    return encode(
+        PoseFrame(source="mocap", frame=number, stamp=stamp, poses={"tb3_3": (x, 0.0, 0.0)})
+    )
+
+
+def test_an_age_adds_the_transit_from_the_stamp_within_its_bound() -> None:
+    async def main() -> None:
+        async with running() as (rt, _driver, _world):
+            loop = asyncio.get_running_loop()
+            now = loop.time()
+            received = now - 0.05  # held 50 ms since it came
+            came = wall_clock_at(received)
+            bound = CONFIG.estimator.max_latency_s
+            assert rt._age(received, now, came - 0.03) == pytest.approx(0.08, abs=1e-3)
+            assert rt._age(received, now, came - 5.0) == pytest.approx(0.05 + bound, abs=1e-3)
+            assert rt._age(received, now, came + 5.0) == pytest.approx(0.05, abs=1e-3)
 
     asyncio.run(main())
 

@@ -96,9 +96,10 @@ def barrier_slack(
     )
     if o.cooperative:
         bound = -0.5 * p.gamma * h
-        if o.velocity is not None:  # its retreat beyond the noise, added to the share
-            retreat = float(d @ np.array(o.velocity)) + RETREAT_NOISE_MPS * float(np.hypot(*d))
-            bound += 2.0 * min(0.0, retreat)
+        if o.velocity is not None:
+            # Loosened by no more than the other's whole measured retreat (the filter takes
+            # less: the noise's part and beyond the top speed are not credited).
+            bound += 2.0 * min(0.0, float(d @ np.array(o.velocity)))
     else:
         vel = np.zeros(2) if o.velocity is None else np.array(o.velocity)
         bound = -p.gamma * h + 2.0 * float(d @ vel)
