@@ -25,12 +25,12 @@ Theory of operation.
   velocity window, plus the frame's latency and a tick, late: at 0.17 m/s a few cm of the
   margin between D and `min_distance_m`), and two robots driving apart credit each other,
   so if both turned back at once they could use both credits for as long. The one ahead is
-  never made to keep going. (Sharing the
-  pair's condition about both robots' current velocities, as ORCA does, would also oblige
-  the robot ahead to keep its speed; in closed-loop runs it made the problem infeasible in
-  crowds, so it was left out.) Others that do not cooperate (stopped, lost or unknown
-  robots) are this robot's whole responsibility and are assumed to keep their last known
-  point velocity (from `MotionTracker`), or to stand still when it is unknown:
+  never made to keep going. (Sharing the pair's condition about both robots' current
+  velocities, as ORCA does, would also oblige the robot ahead to keep its speed; in
+  closed-loop runs it made the problem infeasible in crowds, so it was left out.) Others
+  that do not cooperate (stopped, lost or unknown robots) are this robot's whole
+  responsibility and are assumed to keep their last known point velocity (from
+  `MotionTracker`), or to stand still when it is unknown:
   2 d . u_i >= -gamma h + 2 d . u_j.
 - The wheel limits |v +- w L/2| <= max wheel speed, |v| <= max_linear, |w| <= max_angular
   are half-planes in z too, and always hard. The command is the solution of
@@ -166,7 +166,8 @@ class MotionTracker:
 
     The window (`safety.velocity_window_s`) trades noise for lag: with 2 mm pose noise a
     single 8 ms frame difference would be +- 0.35 m/s, over 0.1 s it is about 0.03 m/s and
-    over the shipped 0.3 s about 0.01 m/s, below the retreat a follower is credited with.
+    over the shipped 0.3 s about 0.01 m/s, half the `RETREAT_NOISE_MPS` a retreat must exceed
+    before it is credited.
     """
 
     def __init__(
