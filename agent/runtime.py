@@ -170,7 +170,8 @@ class AgentRuntime(AgentInputs):
         self.driver.send(0.0, 0.0)
         self.pose_filter.command(0.0, 0.0, now)
 
-    def _others(self, now: float) -> list[Other]:
+    def _others(self, now: float, x: float, y: float) -> list[Other]:
+        reach2 = self.cfg.safety.sensing_range_m**2
         out = []
         for who, m in list(self.others.items()):
             age = now - m.at
@@ -180,7 +181,9 @@ class AgentRuntime(AgentInputs):
                 continue
             # A live agent with a fresh pose avoids us too: it takes half of each barrier.
             cooperative = who in self.alive and age <= self.cfg.timeouts.pose_s
-            velocity = self.motion.velocity(who, now)
+            # Only a barrier in range reads it; the frame cut keeps others half a metre beyond.
+            near = (m.x - x) ** 2 + (m.y - y) ** 2 <= reach2
+            velocity = self.motion.velocity(who, now) if near else None
             out.append(Other(who, m.x, m.y, m.yaw, velocity, cooperative))
         return out
 
@@ -343,7 +346,7 @@ class AgentRuntime(AgentInputs):
             # blocked robot's nominal would shrink to nothing and the filter's deadlock
             # escape (which needs a real nominal) could never act. The limited result is
             # filtered once more, so the limiter can never undo a barrier.
-            others = self._others(now)
+            others = self._others(now, float(pose[0]), float(pose[1]))
             holding = now < self._escape_held_until
             first = safe_command(
                 pose, saturate_wheels(v, w, self.limits), others, self.safety, holding
