@@ -472,6 +472,9 @@ class AgentRuntime(AgentInputs):
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
         self._started_at = self._now()
+        # Before subscribing: subscriptions of a bus that delivers on demand need no Python
+        # per sample (swarm.bus._zenoh).
+        self._drain_inputs = self.bus.deliver_on_demand()
         k = self.keys
         subs = [
             # Every robot's pose, frame by frame: ours for control, the others' for collision

@@ -110,6 +110,7 @@ class World:
         self._next_truth = 0.0
         self._next_status = 0.0
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._drain_inputs: Callable[[], None] = lambda: None
 
     def on_command(self, key: str, payload: bytes) -> None:
         try:
@@ -139,6 +140,7 @@ class World:
         return out
 
     def tick(self, now: float) -> None:
+        self._drain_inputs()
         dt = 0.0 if self._last is None else now - self._last
         self._last = now
         for name in self.plants.names:
@@ -198,6 +200,9 @@ class World:
 
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
+        # Commands are read once a step, as the plants use them: on a bus that delivers on
+        # demand, 16 robots' 800 commands a second then need no Python each (swarm.bus).
+        self._drain_inputs = self.bus.deliver_on_demand()
         sub = self.bus.subscribe(self.keys.cmd("*"), self.on_command, latest=True)
         watch = self.bus.watch_liveliness(self.keys.alive("*"), self._on_alive)
         token = self.bus.declare_token(self.keys.alive("world"))

@@ -1,10 +1,10 @@
 """The Zenoh adapter: sessions, publish/subscribe and liveliness, handed to asyncio.
 
-zenoh-python has no asyncio API and runs each callback subscriber on its own thread. The
-callbacks here do only one thing: append to a deque and, if the loop is not already due to
-drain it, wake the loop once. That coalescing keeps the hand-off cheap at high rates, and
-every handler then runs on the loop thread, where an exception is caught and counted
-instead of vanishing inside Zenoh's thread.
+zenoh-python has no asyncio API. A callback subscriber runs its callback on a Python thread
+of its own; the callbacks here do only one thing: append to a deque and, if the loop is not
+already due to drain it, wake the loop once. That coalescing keeps the hand-off cheap at
+high rates, and every handler then runs on the loop thread, where an exception is caught
+and counted instead of vanishing inside Zenoh's thread.
 
 A `latest` subscription keeps at most one undelivered sample per key: a newer one replaces
 it in place. Poses are the case: a controller that falls behind (pose frames at 120 Hz on a
@@ -12,6 +12,12 @@ busy Pi) must act on the newest pose of each robot, not work through a backlog o
 ones while its control loop starves, or it would run behind the world (0.1-0.3 s when
 loaded) and avoid where the others were rather than are. A drain handles what
 was queued when it began and yields, so a flood can never hold the loop.
+
+A bus that delivers on demand (a fixed-rate loop that reads its inputs once a tick: the
+agent, the simulated world) declares its later subscriptions with a Zenoh ring channel
+instead of a callback: the samples wait in Rust until the drain polls them, and no Python
+runs per sample. A callback thread takes the GIL for every sample: a context switch and a
+GIL hand-off each, a fifth of the simulated world's CPU at 16 robots (docs/scaling.md).
 """
 
 from __future__ import annotations
@@ -32,6 +38,13 @@ from swarm.bus._profiles import BusProfile
 
 log = logging.getLogger(__name__)
 INBOX_LIMIT = 100_000
+# What a polled subscription keeps between two polls; when full, the oldest sample goes (a
+# FIFO channel would instead block Zenoh's receiving thread, and with it every subscription
+# of the session, while a stalled loop does not poll); Zenoh does not count what it drops.
+# A `latest` one needs room for every key it matches at the mocap rate against the slowest
+# control rate: 120 Hz of frames from a few sources against 20 Hz.
+POLLED_LATEST_CAPACITY = 32
+POLLED_CAPACITY = 1024
 
 # Zenoh closes the TCP link of a peer that vanished without a word (a robot off the WiFi,
 # a cut cable) with SO_LINGER set, so close() blocks its thread until the linger runs out
@@ -81,6 +94,7 @@ class _Inbox:
         self._latest: dict[tuple[Handler, str], bytes] = {}
         self.replaced = 0  # samples superseded before delivery (latest subscriptions)
         self.on_demand = False  # the owner drains; no wake-up per sample
+        self.polled: list[_Polled] = []  # subscriptions whose samples wait in Zenoh
 
     def push(self, fn: Callable[..., None], *args: Any) -> None:
         if len(self._queue) == INBOX_LIMIT:
@@ -122,15 +136,20 @@ class _Inbox:
     def drain(self) -> None:
         with self._lock:
             self._wake_pending = False
+        for polled in list(self.polled):  # a handler may close a subscription
+            polled.poll(self)
         # Only what is queued now: later pushes have scheduled their own drain, and the
         # loop's other work (the control tick) runs in between.
         for _ in range(len(self._queue)):
             fn, args = self._queue.popleft()
-            try:
-                fn(*args)
-            except Exception:
-                self.handler_errors += 1
-                log.exception("bus handler failed")
+            self.run(fn, *args)
+
+    def run(self, fn: Callable[..., None], *args: Any) -> None:
+        try:
+            fn(*args)
+        except Exception:
+            self.handler_errors += 1
+            log.exception("bus handler failed")
 
 
 class _ZSub:
@@ -139,6 +158,53 @@ class _ZSub:
 
     def close(self) -> None:
         if self._sub is not None:
+            self._sub.undeclare()
+            self._sub = None
+
+
+class _Polled:
+    """A subscription whose samples wait in a Zenoh ring channel until the drain polls it."""
+
+    def __init__(
+        self, sub: Any, handler: Handler, latest: bool, capacity: int, polled: list[_Polled]
+    ) -> None:
+        self._sub: Any = sub
+        self._handler = handler
+        self._latest = latest
+        self._capacity = capacity
+        self._polled = polled
+        polled.append(self)
+
+    def _received(self) -> list[Any]:
+        # At most a ring's worth: a flood that refills it while it is read cannot hold the loop.
+        receive = self._sub.try_recv
+        samples = []
+        for _ in range(self._capacity):
+            sample = receive()
+            if sample is None:
+                break
+            samples.append(sample)
+        return samples
+
+    def poll(self, inbox: _Inbox) -> None:
+        if self._sub is None:
+            return
+        if not self._latest:
+            for sample in self._received():
+                inbox.run(self._handler, str(sample.key_expr), sample.payload.to_bytes())
+            return
+        newest: dict[str, Any] = {}
+        for sample in self._received():
+            key = str(sample.key_expr)
+            if key in newest:
+                inbox.replaced += 1
+            newest[key] = sample
+        for key, sample in newest.items():
+            inbox.run(self._handler, key, sample.payload.to_bytes())
+
+    def close(self) -> None:
+        if self._sub is not None:
+            self._polled.remove(self)
             self._sub.undeclare()
             self._sub = None
 
@@ -160,7 +226,7 @@ class ZenohBus:
         )
         self._inbox = _Inbox(loop)
         self._publishers: dict[str, Any] = {}
-        self._closeables: list[_ZSub] = []
+        self._closeables: list[_ZSub | _Polled] = []
 
     @property
     def handler_errors(self) -> int:
@@ -184,12 +250,20 @@ class ZenohBus:
 
     def deliver_on_demand(self) -> Callable[[], None]:
         # Each wake-up is a write to the loop's self-pipe and a loop iteration; at an agent's
-        # few hundred samples a second that was a fifth of its CPU.
+        # few hundred samples a second that was a fifth of its CPU. Subscriptions declared
+        # from now on are polled (the module's docstring); earlier ones stay on callbacks.
         self._inbox.on_demand = True
         return self._inbox.drain
 
-    def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> _ZSub:
+    def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> _ZSub | _Polled:
         inbox = self._inbox
+        if inbox.on_demand:
+            capacity = POLLED_LATEST_CAPACITY if latest else POLLED_CAPACITY
+            ring: zenoh.handlers.RingChannel[zenoh.Sample] = zenoh.handlers.RingChannel(capacity)
+            sub = self.session.declare_subscriber(keyexpr, ring)
+            polled = _Polled(sub, handler, latest, capacity, inbox.polled)
+            self._closeables.append(polled)
+            return polled
 
         def on_sample(sample: Any) -> None:
             inbox.push(handler, str(sample.key_expr), sample.payload.to_bytes())

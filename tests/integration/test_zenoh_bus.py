@@ -167,6 +167,86 @@ def test_a_bus_delivering_on_demand_runs_handlers_only_when_drained(router_port:
     asyncio.run(main())
 
 
+def test_subscriptions_declared_on_demand_are_polled_by_the_drain_alone(
+    router_port: int,
+) -> None:
+    async def main() -> None:
+        a = await open_bus(_lossless(router_port))
+        b = await open_bus(BusProfile.local(router_port))
+        drain = b.deliver_on_demand()
+        draining = False
+        outside: list[str] = []
+        every: list[bytes] = []
+        newest: dict[str, list[bytes]] = {"s/1": [], "s/2": []}
+
+        def on_every(key: str, payload: bytes) -> None:
+            if not draining:
+                outside.append(key)
+            every.append(payload)
+
+        def on_latest(key: str, payload: bytes) -> None:
+            if not draining:
+                outside.append(key)
+            newest[key].append(payload)
+
+        def bad(key: str, payload: bytes) -> None:
+            raise RuntimeError("boom")
+
+        # Declared in this order, the warm-up on r/all shows the router has them all.
+        b.subscribe("s/*", on_latest, latest=True)
+        b.subscribe("r/all", bad)
+        b.subscribe("r/all", on_every)
+
+        drains = 0
+
+        async def drain_until(cond) -> None:  # type: ignore[no-untyped-def]
+            nonlocal draining, drains
+            deadline = asyncio.get_running_loop().time() + 10
+            while True:
+                draining = True
+                drain()
+                draining = False
+                drains += 1
+                if cond():
+                    return
+                assert asyncio.get_running_loop().time() < deadline, "not delivered in time"
+                await asyncio.sleep(0.01)
+
+        await drain_until(lambda: (a.put("r/all", b"w") or True) and b"w" in every)
+        before = (b.replaced, drains)
+        # 24 samples of the latest subscription: fewer than its ring holds, so none is lost.
+        for i in range(12):
+            a.put("r/all", b"%d" % i)
+            a.put("s/1", b"%d" % i)
+            a.put("s/2", b"%d" % (100 + i))
+        await drain_until(
+            lambda: (
+                bool(newest["s/1"])
+                and newest["s/1"][-1] == b"11"
+                and bool(newest["s/2"])
+                and newest["s/2"][-1] == b"111"
+                and b"11" in every
+            )
+        )
+        assert outside == [], "a handler ran outside the drain"
+        # Every sample in order, the warm-up ones aside.
+        assert [p for p in every if p != b"w"] == [b"%d" % i for i in range(12)]
+        # Per key, at most one delivery a drain, in order; the rest were replaced, none lost.
+        polls = drains - before[1]
+        delivered = 0
+        for key, start in (("s/1", 0), ("s/2", 100)):
+            got = [int(p) for p in newest[key]]
+            assert got == sorted(set(got)) and len(got) <= polls
+            assert set(got) <= set(range(start, start + 12))
+            delivered += len(got)
+        assert delivered + (b.replaced - before[0]) == 24
+        assert b.handler_errors >= 12  # the failing handler is counted, the others go on
+        await a.close()
+        await b.close()
+
+    asyncio.run(main())
+
+
 # A process that opens a bus and reports its ZENOH_RUNTIME and its Zenoh "net" threads,
 # once it has as many as argv[1] asks for or 10 s have passed. A worker names itself when
 # it first runs, so on a loaded machine a worker can still bear the process's name.
