@@ -201,9 +201,14 @@ class World:
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
         # Commands are read once a step, as the plants use them: on a bus that delivers on
-        # demand, 16 robots' 800 commands a second then need no Python each (swarm.bus).
+        # demand, 16 robots' 800 commands a second then cost no thread hand-off each
+        # (swarm.bus). One subscription a robot: a polled one keeps the newest of each of
+        # its keys only while its ring has room, and a flood on other keys cannot take that.
         self._drain_inputs = self.bus.deliver_on_demand()
-        sub = self.bus.subscribe(self.keys.cmd("*"), self.on_command, latest=True)
+        subs = [
+            self.bus.subscribe(self.keys.cmd(name), self.on_command, latest=True)
+            for name in self.plants.names
+        ]
         watch = self.bus.watch_liveliness(self.keys.alive("*"), self._on_alive)
         token = self.bus.declare_token(self.keys.alive("world"))
         try:
@@ -211,5 +216,6 @@ class World:
         finally:
             token.close()
             watch.close()
-            sub.close()
+            for sub in subs:
+                sub.close()
             self.output.close()

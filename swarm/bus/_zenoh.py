@@ -15,9 +15,10 @@ was queued when it began and yields, so a flood can never hold the loop.
 
 A bus that delivers on demand (a fixed-rate loop that reads its inputs once a tick: the
 agent, the simulated world) declares its later subscriptions with a Zenoh ring channel
-instead of a callback: the samples wait in Rust until the drain polls them, and no Python
-runs per sample. A callback thread takes the GIL for every sample: a context switch and a
-GIL hand-off each, a fifth of the simulated world's CPU at 16 robots (docs/scaling.md).
+instead of a callback: the samples wait in Rust until the drain polls them, at most a ring's
+worth each (`POLLED_CAPACITY`), and a `latest` one then delivers the newest of each key.
+That saves the thread switch and GIL hand-off of a callback per sample: about a fifth of
+the simulated world's CPU at 16 robots (docs/scaling.md).
 """
 
 from __future__ import annotations
@@ -38,12 +39,13 @@ from swarm.bus._profiles import BusProfile
 
 log = logging.getLogger(__name__)
 INBOX_LIMIT = 100_000
-# What a polled subscription keeps between two polls; when full, the oldest sample goes (a
-# FIFO channel would instead block Zenoh's receiving thread, and with it every subscription
-# of the session, while a stalled loop does not poll); Zenoh does not count what it drops.
-# A `latest` one needs room for every key it matches at the mocap rate against the slowest
-# control rate: 120 Hz of frames from a few sources against 20 Hz.
-POLLED_LATEST_CAPACITY = 32
+# What a polled subscription keeps between two polls, shared by every key it matches; when
+# full, the oldest sample goes (a FIFO channel would instead block Zenoh's receiving thread,
+# and with it every subscription of the session, while a stalled loop does not poll). Room
+# for far more than the 50 frames of a 500 Hz source against 10 Hz control, or the 40
+# garbage samples a key per tick of tests/integration/test_hostile_payloads.py's flood: a
+# poll that finds its ring full is counted in `overflowed` (Zenoh does not count what the
+# ring dropped), and that many samples a tick is a flood no agent keeps up with anyway.
 POLLED_CAPACITY = 1024
 
 # Zenoh closes the TCP link of a peer that vanished without a word (a robot off the WiFi,
@@ -86,7 +88,7 @@ class _Inbox:
         self._loop = loop
         # Bounded: a flood cannot grow memory without end; the oldest samples go first.
         self._queue: deque[tuple[Callable[..., None], tuple[Any, ...]]] = deque(maxlen=INBOX_LIMIT)
-        self.overflowed = 0
+        self.overflowed = 0  # samples the queue lost, and polls that found a ring full
         self._lock = threading.Lock()
         self._wake_pending = False
         self.handler_errors = 0
@@ -136,6 +138,9 @@ class _Inbox:
     def drain(self) -> None:
         with self._lock:
             self._wake_pending = False
+        # Polled subscriptions first, one after the other, then what callbacks queued (the
+        # subscriptions declared before delivery went on demand, liveliness): the order of
+        # arrival holds within a subscription, not across them.
         for polled in list(self.polled):  # a handler may close a subscription
             polled.poll(self)
         # Only what is queued now: later pushes have scheduled their own drain, and the
@@ -165,42 +170,42 @@ class _ZSub:
 class _Polled:
     """A subscription whose samples wait in a Zenoh ring channel until the drain polls it."""
 
-    def __init__(
-        self, sub: Any, handler: Handler, latest: bool, capacity: int, polled: list[_Polled]
-    ) -> None:
+    def __init__(self, sub: Any, handler: Handler, latest: bool, polled: list[_Polled]) -> None:
         self._sub: Any = sub
         self._handler = handler
         self._latest = latest
-        self._capacity = capacity
         self._polled = polled
         polled.append(self)
 
-    def _received(self) -> list[Any]:
+    def _received(self, inbox: _Inbox) -> list[Any]:
         # At most a ring's worth: a flood that refills it while it is read cannot hold the loop.
         receive = self._sub.try_recv
         samples = []
-        for _ in range(self._capacity):
+        for _ in range(POLLED_CAPACITY):
             sample = receive()
             if sample is None:
                 break
             samples.append(sample)
+        else:
+            inbox.overflowed += 1
         return samples
 
     def poll(self, inbox: _Inbox) -> None:
         if self._sub is None:
             return
-        if not self._latest:
-            for sample in self._received():
-                inbox.run(self._handler, str(sample.key_expr), sample.payload.to_bytes())
-            return
-        newest: dict[str, Any] = {}
-        for sample in self._received():
-            key = str(sample.key_expr)
-            if key in newest:
-                inbox.replaced += 1
-            newest[key] = sample
-        for key, sample in newest.items():
-            inbox.run(self._handler, key, sample.payload.to_bytes())
+        samples = self._received(inbox)
+        if self._latest:
+            newest: dict[str, Any] = {}
+            for sample in samples:
+                key = str(sample.key_expr)
+                if key in newest:
+                    inbox.replaced += 1
+                newest[key] = sample
+            samples = list(newest.values())
+        for sample in samples:
+            if self._sub is None:
+                return  # closed by a handler of this batch: deliver no more, as the memory bus
+            inbox.run(self._handler, str(sample.key_expr), sample.payload.to_bytes())
 
     def close(self) -> None:
         if self._sub is not None:
@@ -258,10 +263,11 @@ class ZenohBus:
     def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> _ZSub | _Polled:
         inbox = self._inbox
         if inbox.on_demand:
-            capacity = POLLED_LATEST_CAPACITY if latest else POLLED_CAPACITY
-            ring: zenoh.handlers.RingChannel[zenoh.Sample] = zenoh.handlers.RingChannel(capacity)
+            ring: zenoh.handlers.RingChannel[zenoh.Sample] = zenoh.handlers.RingChannel(
+                POLLED_CAPACITY
+            )
             sub = self.session.declare_subscriber(keyexpr, ring)
-            polled = _Polled(sub, handler, latest, capacity, inbox.polled)
+            polled = _Polled(sub, handler, latest, inbox.polled)
             self._closeables.append(polled)
             return polled
 

@@ -111,7 +111,7 @@ def test_an_agent_shrugs_off_random_payloads(router_port: int, tmp_path: Path) -
             raise AssertionError(f"{exc}: {counted()} of {sent} counted") from None
 
         # The flood on tb3_1's own pose keys came at 14 times the mocap rate, and a latest
-        # subscription keeps one undelivered sample a key: while it lasted, the garbage could
+        # subscription delivers one sample a key a tick: while it lasted, the garbage could
         # replace most genuine poses before a tick read them, and the agent may have stopped
         # for want of a fresh pose, as it must (mode "no-pose"). Once it ends, the agent is
         # back in the formation, which is where it was.
