@@ -71,7 +71,7 @@ class AgentRuntime(AgentInputs):
         if problems:
             raise ValueError(f"agent {robot}: " + "; ".join(problems))
         self.others: dict[str, Sighting] = {}
-        self._drain_inputs: Callable[[], None] | None = None
+        self._drain_inputs: Callable[[], None] = lambda: None  # until `run` subscribes
         self.motion = MotionTracker(sf.look_ahead_m, sf.velocity_window_s)
         self.min_distance = -1.0
         self.deadlock = DeadlockState()
@@ -216,10 +216,6 @@ class AgentRuntime(AgentInputs):
         return "informed" if leader is not None else ("consensus" if neighbours else "alone")
 
     def tick(self, now: float) -> None:
-        if self._drain_inputs is None:
-            # Inputs are read once a tick from here on, not as each sample arrives: the
-            # tick is what uses them, and a wake-up per sample cost more than the reading.
-            self._drain_inputs = self.bus.deliver_on_demand()
         self._drain_inputs()
         try:
             self._tick(now)
@@ -472,8 +468,9 @@ class AgentRuntime(AgentInputs):
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
         self._started_at = self._now()
-        # Before subscribing: subscriptions of a bus that delivers on demand need no Python
-        # per sample (swarm.bus._zenoh).
+        # Inputs are read once a tick, not as each sample arrives: the tick is what uses them,
+        # and a wake-up per sample cost more than the reading. Asked before subscribing, so
+        # that on Zenoh the subscriptions are polled, with no thread hand-off per sample.
         self._drain_inputs = self.bus.deliver_on_demand()
         k = self.keys
         subs = [

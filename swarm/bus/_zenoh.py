@@ -193,19 +193,15 @@ class _Polled:
     def poll(self, inbox: _Inbox) -> None:
         if self._sub is None:
             return
-        samples = self._received(inbox)
+        keyed = [(str(sample.key_expr), sample) for sample in self._received(inbox)]
         if self._latest:
-            newest: dict[str, Any] = {}
-            for sample in samples:
-                key = str(sample.key_expr)
-                if key in newest:
-                    inbox.replaced += 1
-                newest[key] = sample
-            samples = list(newest.values())
-        for sample in samples:
+            newest = dict(keyed)  # a key keeps its first place and takes its last sample
+            inbox.replaced += len(keyed) - len(newest)
+            keyed = list(newest.items())
+        for key, sample in keyed:
             if self._sub is None:
                 return  # closed by a handler of this batch: deliver no more, as the memory bus
-            inbox.run(self._handler, str(sample.key_expr), sample.payload.to_bytes())
+            inbox.run(self._handler, key, sample.payload.to_bytes())
 
     def close(self) -> None:
         if self._sub is not None:
