@@ -24,6 +24,7 @@ Pure: numbers in, numbers out. Every limit comes from the swarm file's `[envelop
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -191,7 +192,10 @@ class Envelope:
 
     def check_pose(self, x: float, y: float) -> str | None:
         """A measured pose (this robot's or another's)."""
-        if not _finite((x, y)) or not self.arena.contains(x, y, -self.margin_m):
+        # No finiteness test of its own: every comparison with NaN is false and the arena's
+        # bounds are finite (the config refuses infinities), so `contains` refuses both. It
+        # runs for every robot of every frame.
+        if not self.arena.contains(x, y, -self.margin_m):
             return POSE_OUTSIDE
         return None
 
@@ -282,7 +286,7 @@ class Assessed:
 
 
 def _finite(*vectors: tuple[float, ...]) -> bool:
-    return all(math.isfinite(c) for vec in vectors for c in vec)
+    return all(map(math.isfinite, itertools.chain(*vectors)))
 
 
 def finite_command(v: float, w: float) -> bool:

@@ -12,6 +12,7 @@ declared below.
 from __future__ import annotations
 
 import asyncio
+import math
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -161,26 +162,31 @@ class AgentInputs:
         captured_at = now - bounded_transit(
             msg.stamp, wall_time(), self.cfg.estimator.max_latency_s
         )
+        # Runs for every robot of every frame: what the loop reads is looked up once.
+        me, frame, others = self.robot, msg.frame, self.others
+        mx, my = (0.0, 0.0) if mine is None else (mine[0], mine[1])
+        cut2 = math.inf if cut is None else cut * cut
         for who, (x, y, yaw) in msg.poses.items():
             if who not in names:
                 self.counters.spoofed += 1
                 continue
-            if who == self.robot:
-                if msg.frame == 0:
+            if who == me:
+                if frame == 0:
                     continue  # unnumbered: not told apart from the per-robot copy, taken instead
                 # The frame was validated as a whole: its entries need no second validation.
                 pose = Pose.model_construct(
-                    robot=who, x=x, y=y, yaw=yaw, stamp=msg.stamp, frame=msg.frame, valid=True
+                    robot=who, x=x, y=y, yaw=yaw, stamp=msg.stamp, frame=frame, valid=True
                 )
                 self._take_pose(key, pose)
                 continue
-            if cut is not None:
-                assert mine is not None
-                if (x - mine[0]) ** 2 + (y - mine[1]) ** 2 > cut * cut:
-                    if self.others.pop(who, None) is not None:
-                        self.motion.forget(who)  # no ghost of it where it left the cut
-                    continue
-            self._take_other(key, who, x, y, yaw, msg.frame, now, captured_at)
+            # Products, not powers: a float power overflows with an exception (|x| > 1e154
+            # is a finite float the wire lets through), a product to inf, which is cut.
+            dx, dy = x - mx, y - my
+            if dx * dx + dy * dy > cut2:
+                if others.pop(who, None) is not None:
+                    self.motion.forget(who)  # no ghost of it where it left the cut
+                continue
+            self._take_other(key, who, x, y, yaw, frame, now, captured_at)
 
     def _replayed(self, key: str, who: str, frame: int, now: float) -> bool:
         """Not newer than the last frame taken from this key, which is still fresh.

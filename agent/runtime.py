@@ -27,7 +27,7 @@ from agent.inputs import AgentInputs, Counters, Received, Sighting
 from agent.navigate import GoalFollower
 from agent.safety import MotionTracker, Other, SafetyParams, check_params, safe_command
 from agent.tracking import MoveToPoseGains, TrackerState, TrackGains, limit, move_to_pose, track
-from swarm.bus import Bus
+from swarm.bus import Bus, bus_counters
 from swarm.config import SwarmConfig
 from swarm.freshness import Freshness, FreshnessRules, new_epoch
 from swarm.geometry import saturate_wheels
@@ -454,9 +454,7 @@ class AgentRuntime(AgentInputs):
         trips = getattr(self.driver, "trips", None)
         if isinstance(trips, int):
             fields["watchdog_trips"] = trips
-        replaced = getattr(self.bus, "replaced", None)
-        if isinstance(replaced, int):
-            fields["bus_replaced"] = replaced  # samples skipped because newer ones came
+        fields.update(bus_counters(self.bus))
         return fields
 
     def publish_status(self, now: float) -> None:

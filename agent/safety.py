@@ -187,8 +187,10 @@ class MotionTracker:
         # Poses are kept as they came and turned into look-ahead points only when a velocity
         # is asked for: every robot arrives at the mocap rate, and only the window's two
         # ends of the robots the agent keeps (in its frame cut) are ever used.
-        track = self._tracks.setdefault(name, deque())
-        if track and t <= track[-1][0]:
+        track = self._tracks.get(name)
+        if track is None:
+            track = self._tracks[name] = deque()
+        elif track and t <= track[-1][0]:
             return  # out of order or repeated
         track.append((t, x, y, yaw))
         while len(track) > 2 and track[1][0] <= t - self.window_s:

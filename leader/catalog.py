@@ -15,14 +15,18 @@ from pathlib import Path
 from leader import shapes
 from leader.formation_file import MODES, FormationError, build_plan, load_formation_file
 from leader.gather import GatherRule
-from leader.motions import Orbit, Segment, StepClock
+from leader.motions import Orbit, RampClock, Segment, StepClock, Still, UniformClock
 from leader.motions import Sequence as MotionSequence
-from leader.reference import Plan, Rotation, StaticPose
+from leader.reference import Plan, Reference, Rotation, SegmentSpan, StaticPose
+from swarm import graph as swarm_graph
 from swarm.config import ArenaSection, SafetySection
+from swarm.geometry import BURGER
 
 __all__ = ["FormationError", "builtin_names", "resolve", "shipped_files", "shipped_names"]
 
 _ROTATING_RATE = (math.pi / 5) / 3.0
+_FOUR_CENTRE = (0.0, -0.5)  # formation four turns about this point, its frame starts on it
+_FOUR_START = (*_FOUR_CENTRE, 0.0, 1.0)
 
 
 def builtin_names() -> list[str]:
@@ -45,16 +49,61 @@ def shipped_names() -> list[str]:
 
 # The built-ins' ring: the report's 0.5 m, widened for swarms too large to fit on it.
 BUILTIN_RADIUS_M = 0.5
+# A turning ring too large for the report's rate runs its robots at no more than this (m/s):
+# three quarters of a Burger's top speed leaves the wheels room to correct (the scenario
+# bench/scenarios/rotating-ring16.toml, retimed to about as fast, turned within 1-2 cm).
+TURNING_SPEED_CAP_MPS = 0.75 * BURGER.max_linear_mps
+# ... and first holds the start, once its robots have gathered, for this long (s).
+TURNING_HOLD_S = 5.0
+TURNING_RAMP_S = 10.0
+RING_LATTICE_K = 2
 
 
-def _builtin(spec: str, robots: Sequence[str], mode: str, spacing: float) -> Plan:
+def turning_ring(
+    n: int, safety: SafetySection | None = None, rate: float = _ROTATING_RATE, step: bool = False
+) -> tuple[float, float]:
+    """(radius, rate) of a ring of n robots turning about its centre: the report's 0.5 m
+    and `rate` while neighbours on it keep the spacing they can hold while driving
+    (`shapes.following_spacing` at the ring's speed); otherwise a wider ring, whose speed is
+    capped at `TURNING_SPEED_CAP_MPS` (and its rate with it). In `step` mode the robots
+    chase each step at their top speed, and the spacing is the one for that speed.
+
+    A ring kept at the standing spacing cannot turn: each robot follows the one ahead at the
+    distance where its safety filter holds it back (16 robots ended 2 m off their slots).
+    """
+    s = safety if safety is not None else SafetySection()
+    standing = shapes.standing_spacing(s)
+    chord = 2 * math.sin(math.pi / n) if n >= 2 else math.inf
+
+    def needed(radius: float) -> float:
+        speed = BURGER.max_linear_mps if step else min(rate * radius, TURNING_SPEED_CAP_MPS)
+        return max(standing, shapes.following_spacing(speed, s))
+
+    # The spacing needed grows with the radius only until the speed is capped, so the
+    # iteration climbs to the least radius that fits and stops there.
+    radius = BUILTIN_RADIUS_M
+    for _ in range(1000):
+        wider = max(BUILTIN_RADIUS_M, needed(radius) / chord)
+        if wider - radius < 1e-9:
+            break
+        radius = wider
+    return radius, min(rate, TURNING_SPEED_CAP_MPS / radius)
+
+
+def _builtin(spec: str, robots: Sequence[str], mode: str, safety: SafetySection | None) -> Plan:
+    spacing = shapes.standing_spacing(safety)
     radius = shapes.ring_radius(len(robots), BUILTIN_RADIUS_M, spacing)
+    rate = _ROTATING_RATE
+    if spec == "rotating-circle":
+        radius, rate = turning_ring(len(robots), safety, step=mode == "step")
     offsets = shapes.circle(robots, radius)
     notes: tuple[str, ...] = ()
     if radius > BUILTIN_RADIUS_M:
+        apart = 2 * radius * math.sin(math.pi / len(robots))
         notes = (
             f"{spec}: radius {radius:.3f} m so that {len(robots)} robots keep "
-            f"{spacing:.2f} m apart",
+            f"{apart:.2f} m apart"
+            + ("" if spec == "circle" else f", turning at {math.degrees(rate):.1f} deg/s"),
         )
     # From random starts, robots take the nearest slots (no paths through the ring) and the
     # leader holds the reference until they are in them.
@@ -71,30 +120,74 @@ def _builtin(spec: str, robots: Sequence[str], mode: str, spacing: float) -> Pla
             min_separation_m=separation,
             safe_spacing_m=spacing,
         )
+    if radius > BUILTIN_RADIUS_M:
+        return _wide_turning_ring(robots, offsets, mode, rate, notes, gather, separation, spacing)
     # The report's formation four (pi/5 rad every 3 s about (0, -0.5)), for ever.
-    start = (0.0, -0.5, 0.0, 1.0)
+    reference: Reference = Rotation("rotating-circle", _FOUR_CENTRE, _ROTATING_RATE)
     if mode == "step":
-        path = Orbit(start, (0.0, -0.5), _ROTATING_RATE)
+        path = Orbit(_FOUR_START, _FOUR_CENTRE, _ROTATING_RATE)
         reference = MotionSequence(
             "rotating-circle", (Segment("rotate", path, StepClock(math.inf, 3.0)),)
         )
-        return Plan(
-            name="rotating-circle",
-            reference=reference,
-            offsets=offsets,
-            mode=mode,
-            notes=(*notes, "rotating-circle: step mode, pi/5 every 3 s"),
-            gather=gather,
-            min_separation_m=separation,
-            safe_spacing_m=spacing,
-        )
+        notes = (*notes, "rotating-circle: step mode, pi/5 every 3 s")
     return Plan(
         name="rotating-circle",
-        reference=Rotation("rotating-circle", (0.0, -0.5), _ROTATING_RATE),
+        reference=reference,
         offsets=offsets,
         mode=mode,
         notes=notes,
         gather=gather,
+        min_separation_m=separation,
+        safe_spacing_m=spacing,
+    )
+
+
+def _wide_turning_ring(
+    robots: Sequence[str],
+    offsets: shapes.Offsets,
+    mode: str,
+    rate: float,
+    notes: tuple[str, ...],
+    gather: GatherRule,
+    separation: float,
+    spacing: float,
+) -> Plan:
+    """A `rotating-circle` too large for the report's ring: it gathers, holds, then turns
+    (ramped up in continuous mode), as formation files do; its steady error counts from
+    the turn.
+
+    It brings its graph, as a file's `[graph]` does: each robot talks to the two on either
+    side of it on the ring, agent 1 informed. On the swarm's default ring (one each side)
+    32 robots are up to 16 hops from the informed one, and two robots that agreed with each
+    other on a wrong start discounted their neighbours (the envelope's bounded influence)
+    and drove off for good.
+    """
+    k = min(RING_LATTICE_K, (len(robots) - 1) // 2) or 1  # as many as the ring has
+    edges = swarm_graph.ring_lattice(len(robots), k)
+    graph = {"edges": [[robots[a], robots[b]] for a, b in edges], "informed": [robots[0]]}
+    notes = (*notes, f"rotating-circle: graph a ring lattice, k = {k}, agent 1 informed")
+    path = Orbit(_FOUR_START, _FOUR_CENTRE, rate)
+    clock = StepClock(math.inf, 3.0) if mode == "step" else RampClock(math.inf, TURNING_RAMP_S)
+    hold = Segment("hold", Still(_FOUR_START, TURNING_HOLD_S), UniformClock(TURNING_HOLD_S))
+    reference = MotionSequence("rotating-circle", (hold, Segment("rotate", path, clock)))
+    if mode == "step":
+        notes = (
+            *notes,
+            f"rotating-circle: step mode, {math.degrees(3.0 * rate):.1f} deg every 3 s",
+        )
+    return Plan(
+        name="rotating-circle",
+        reference=reference,
+        offsets=offsets,
+        graph=graph,
+        mode=mode,
+        notes=notes,
+        gather=gather,
+        steady_after_s=TURNING_HOLD_S,
+        segments=(
+            SegmentSpan("hold", 0.0, TURNING_HOLD_S),
+            SegmentSpan("rotate", TURNING_HOLD_S, None),
+        ),
         min_separation_m=separation,
         safe_spacing_m=spacing,
     )
@@ -128,7 +221,7 @@ def resolve(
     if not robots:
         raise FormationError("a formation needs at least one robot")
     if spec in builtin_names():
-        return _builtin(spec, robots, mode or "continuous", shapes.standing_spacing(safety))
+        return _builtin(spec, robots, mode or "continuous", safety)
     path = _file_for(spec)
     if path is None:
         known = ", ".join(builtin_names() + shipped_names())

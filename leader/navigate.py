@@ -9,7 +9,7 @@ s * rho + the robot's radius + a margin, rho the template's radius (its farthest
    clearance, shortened and filleted) inflated by that footprint. None at the smallest scale:
    the segment is refused with A*'s reason. The smallest scale is `min_scale`, raised where
    two robots would come closer than the spacing they can hold while driving
-   (`moving_spacing`, below) or than `leader.shapes.SAFE_SPACING_M`.
+   (`leader.shapes.moving_spacing`) or than `leader.shapes.SAFE_SPACING_M`.
 2. Along the planned path the allowed scale is (clearance - robot radius - margin) / rho,
    capped at the current scale. Each stretch where it dips below the current scale is a
    passage; the scale is held at the stretch's smallest allowed value through it and blended
@@ -48,6 +48,7 @@ import numpy as np
 
 from leader.motions import SCALE, Jet, Waypoints, _quintic
 from leader.reference import Vec4
+from leader.shapes import following_spacing
 from nav import astar
 from nav.map import ObstacleMap
 from swarm.config import ArenaSection, SafetySection
@@ -62,18 +63,6 @@ MIN_BLEND_M = 0.3
 RADIAL_TO_FORWARD = 0.5
 # Bisection on the footprint stops when the bracket is this narrow (m).
 FOOTPRINT_TOLERANCE_M = 0.005
-# Room for the tracking error on top of the spacing the safety filter lets robots hold.
-SPACING_SLACK_M = 0.02
-
-
-def moving_spacing(speed_mps: float, safety: SafetySection) -> float:
-    """The least centre distance two robots of a formation driving at `speed_mps` can
-    hold without the safety filter holding the trailing one back (module docstring)."""
-    if not safety.enabled:
-        return 0.0
-    d = safety.min_distance_m + 2 * safety.look_ahead_m
-    a = 2 * speed_mps / safety.gamma
-    return a + math.sqrt(a * a + d * d)
 
 
 class NavigationError(ValueError):
@@ -175,8 +164,7 @@ def plan_frame_path(
     floor = min_scale
     why = ""
     pair = closest_pair(offsets)
-    driving = moving_spacing(speed_mps, safety)
-    spacing = max(safe_spacing_m, driving + SPACING_SLACK_M if driving > 0 else 0.0)
+    spacing = max(safe_spacing_m, following_spacing(speed_mps, safety))
     if math.isfinite(pair) and floor * pair < spacing:
         floor = min(scale0, spacing / pair)
         reason = (

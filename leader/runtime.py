@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Callable
 
 from leader.avoid import Avoider, AvoidRule, scaled
 from leader.gather import GatherGate, assign_slots, slot_errors
 from leader.pace import Pace, PaceRule, blind_robots
 from leader.reference import Plan
-from swarm.bus import Bus, Subscription
+from swarm.bus import Bus, Subscription, bus_counters
 from swarm.config import LeaderSection, TimeoutsSection
 from swarm.freshness import new_epoch
 from swarm.geometry import wrap_angle
@@ -87,6 +88,7 @@ class LeaderRuntime:
         self.holding_for: list[str] = []
         self._last_tick: float | None = None
         self.started_stamp: float | None = None  # wall clock at the trajectory's start
+        self._drain_inputs: Callable[[], None] = lambda: None  # until `run` subscribes
 
     def _on_frame(self, key: str, payload: bytes) -> None:
         try:
@@ -151,6 +153,7 @@ class LeaderRuntime:
         )
 
     def tick(self, now: float) -> None:
+        self._drain_inputs()
         if self._formation is None:
             self._settle_template(now)
         if self.t0 is None and self._formation is not None and self._ready(now):
@@ -196,6 +199,7 @@ class LeaderRuntime:
                 "robots_alive": len(self.alive),
                 **self._start_fields(now),
                 **self.ticker.stats.as_fields(),
+                **bus_counters(self.bus),
             }
             status = Status(source=self.name, role="leader", stamp=wall_time(), fields=fields)
             self.bus.put(self.keys.status(self.name), encode(status))
@@ -248,6 +252,10 @@ class LeaderRuntime:
         return fields
 
     async def run(self, stop: asyncio.Event) -> None:
+        # Its inputs are read once a tick, as the agents' are: the pose frames come at the
+        # mocap rate (120 Hz), and handled on arrival each cost a decode of every robot's
+        # pose (3.5 CPU s in 50 s with 16 robots, while a moving plan is paced).
+        self._drain_inputs = self.bus.deliver_on_demand()
         token = self.bus.declare_token(self.keys.alive(self.name))
         watch = self.bus.watch_liveliness(self.keys.alive("*"), self._on_alive)
         if self.gate is not None or self.pace is not None:

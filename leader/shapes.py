@@ -48,6 +48,32 @@ def standing_spacing(safety: SafetySection | None = None) -> float:
     return max(SAFE_SPACING_M, round(s.min_distance_m + 4 * s.look_ahead_m, 6))
 
 
+# Room for the tracking error on top of the spacing the safety filter lets robots hold.
+SPACING_SLACK_M = 0.02
+
+
+def moving_spacing(speed_mps: float, safety: SafetySection) -> float:
+    """The least centre distance two robots of a formation driving at `speed_mps` can
+    hold without the safety filter holding the trailing one back (0 without the filter).
+
+    The derivation is in leader/navigate.py's docstring: c >= 2 v / gamma +
+    sqrt((2 v / gamma)^2 + D^2), D the look-ahead points' distance.
+    """
+    if not safety.enabled:
+        return 0.0
+    d = safety.min_distance_m + 2 * safety.look_ahead_m
+    a = 2 * speed_mps / safety.gamma
+    return a + math.sqrt(a * a + d * d)
+
+
+def following_spacing(speed_mps: float, safety: SafetySection) -> float:
+    """The centre distance a plan keeps between robots driving at `speed_mps` one behind
+    the other: `moving_spacing` plus `SPACING_SLACK_M` for the tracking error (0 without
+    the filter)."""
+    driving = moving_spacing(speed_mps, safety)
+    return driving + SPACING_SLACK_M if driving > 0 else 0.0
+
+
 # Up to this many robots the closest approach is measured over every pair at once.
 ALL_PAIRS_UP_TO = 64
 

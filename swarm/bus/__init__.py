@@ -5,7 +5,15 @@ interface for unit tests. Handlers always run on the asyncio loop that opened th
 never on a Zenoh thread, so components need no locks.
 """
 
-from swarm.bus._base import Bus, Handler, LivelinessHandler, Subscription, Token, key_matches
+from swarm.bus._base import (
+    Bus,
+    Handler,
+    LivelinessHandler,
+    Subscription,
+    Token,
+    bus_counters,
+    key_matches,
+)
 from swarm.bus._faults import FaultyBus
 from swarm.bus._memory import MemoryBus, MemoryHub
 from swarm.bus._profiles import BusProfile
@@ -22,6 +30,7 @@ __all__ = [
     "Subscription",
     "Token",
     "ZenohBus",
+    "bus_counters",
     "key_matches",
     "open_bus",
     "run_router",

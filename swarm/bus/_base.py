@@ -46,6 +46,27 @@ class Bus(Protocol):
     async def close(self) -> None: ...
 
 
+# What a transport skipped or lost before a handler saw it, as a status reports it, by the
+# bus attribute that counts it (only the Zenoh bus counts; FaultyBus passes them through).
+BUS_COUNTERS = {
+    "bus_replaced": "replaced",  # samples skipped because a newer one of their key came
+    # Samples the hand-off queue dropped, and polls that found a ring full (each lost an
+    # unknown number of its oldest samples: Zenoh does not count them).
+    "bus_overflowed": "overflowed",
+    "bus_handler_errors": "handler_errors",  # handlers that raised (a bug: each is logged)
+}
+
+
+def bus_counters(bus: object) -> dict[str, int]:
+    """The `BUS_COUNTERS` this bus keeps, for a status."""
+    out = {}
+    for name, attribute in BUS_COUNTERS.items():
+        count = getattr(bus, attribute, None)
+        if isinstance(count, int):
+            out[name] = count
+    return out
+
+
 def key_matches(keyexpr: str, key: str) -> bool:
     """Whether a concrete key matches a key expression (`*` one chunk, `**` any number)."""
     return _match(keyexpr.split("/"), key.split("/"))

@@ -85,6 +85,14 @@ class FaultyBus:
     def replaced(self) -> int | None:
         return getattr(self.inner, "replaced", None)
 
+    @property
+    def overflowed(self) -> int | None:
+        return getattr(self.inner, "overflowed", None)
+
+    @property
+    def handler_errors(self) -> int | None:
+        return getattr(self.inner, "handler_errors", None)
+
     def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> Subscription:
         def gated(key: str, payload: bytes) -> None:
             if not self.partitioned:

@@ -233,6 +233,10 @@ class ZenohBus:
     def handler_errors(self) -> int:
         return self._inbox.handler_errors
 
+    @property
+    def overflowed(self) -> int:
+        return self._inbox.overflowed
+
     def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         pub = self._publishers.get(key)
         if pub is None:

@@ -137,6 +137,22 @@ def test_a_ring_of_16_gathers_then_turns_a_lap_within_3cm(tmp_path: Path) -> Non
     assert m["summary"]["final_error_max_m"] <= 0.01
 
 
+def test_the_built_in_rotating_circle_of_16_widens_gathers_and_turns_within_3cm(
+    tmp_path: Path,
+) -> None:
+    # At the standing spacing its robots ended 2 m off their slots: the ring is now wide
+    # enough for each robot to follow the one ahead at the ring's (capped) speed.
+    out = tmp_path / "run"
+    m = inproc(out, "--robots", "16", "--formation", "rotating-circle", "--duration", "45")
+    assert_contract(m, out, 16)
+    assert any("turning at" in n for n in m["notes"]), m["notes"]
+    assert m["gather"]["started_at_s"] is not None and not m["gather"]["timed_out"]
+    assert m["steady_after_s"] <= 30.0  # so that the steady window has the turn in it
+    assert m["summary"]["steady_max_error_m"] <= 0.03, m["summary"]
+    assert m["summary"]["collisions"] == 0
+    assert m["summary"]["min_separation_m"] >= 0.2
+
+
 def test_process_only_options_are_refused(tmp_path: Path) -> None:
     res = subprocess.run(
         [*SIM, "--out", str(tmp_path), "--no-live", "--kill", "tb3_1@2"],

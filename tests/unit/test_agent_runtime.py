@@ -15,7 +15,7 @@ import pytest
 
 from agent.inputs import FRAME_CUT_MARGIN_M
 from agent.runtime import AgentRuntime
-from swarm.bus import MemoryBus, MemoryHub
+from swarm.bus import FaultyBus, MemoryBus, MemoryHub
 from swarm.config import SwarmConfig, default_config, parse_config
 from swarm.protocol import (
     AgentState,
@@ -551,5 +551,38 @@ def test_a_frame_gives_the_safety_filter_only_the_robots_near_enough_to_matter()
             # Without our own pose in the frame there is nothing to cut by: all are taken.
             rt.on_frame(KEYS.poses("mocap"), frame_msg(4, {"tb3_3": far}))
             assert set(rt.others) == {"tb3_3"}
+
+    asyncio.run(main())
+
+
+class CountingBus(MemoryBus):
+    """A memory bus that counts like the Zenoh one (which alone skips or loses samples)."""
+
+    replaced = 5
+    overflowed = 2
+    handler_errors = 1
+
+
+def test_status_reports_what_the_bus_skipped_or_lost_when_it_counts_it() -> None:
+    async def main() -> None:
+        hub = MemoryHub()
+        counted = {"bus_replaced": 5, "bus_overflowed": 2, "bus_handler_errors": 1}
+        for bus in (CountingBus(hub), FaultyBus(CountingBus(hub), KEYS.fault("tb3_1"))):
+            fields = AgentRuntime(bus, CONFIG, "tb3_1", FakeDriver("tb3_1")).status_fields(0.0)
+            assert {k: fields[k] for k in counted} == counted
+        plain = AgentRuntime(MemoryBus(hub), CONFIG, "tb3_2", FakeDriver("tb3_2"))
+        assert not set(counted) & set(plain.status_fields(0.0))
+
+    asyncio.run(main())  # a FaultyBus subscribes to its fault key on a running loop
+
+
+def test_a_frame_with_an_absurdly_far_robot_still_gives_the_others() -> None:
+    async def main() -> None:
+        async with running() as (rt, _driver, world):
+            # Finite, so the wire lets it through; squared by a power it would overflow.
+            far = {"tb3_1": (0.0, 0.0, 0.0), "tb3_2": (1e200, 0.0, 0.0), "tb3_3": (0.3, 0.3, 0.0)}
+            world.put(KEYS.poses("mocap"), frame_msg(1, far))
+            await wait_until(lambda: "tb3_3" in rt.others)
+            assert "tb3_2" not in rt.others  # beyond the frame cut, as any far robot
 
     asyncio.run(main())

@@ -56,6 +56,9 @@ def test_offsets_and_poses_have_bounds() -> None:
     assert ENV.check_offset((1e6, 0.0)) == OFFSET
     assert ENV.check_pose(0.0, 0.0) is None
     assert ENV.check_pose(5.0, 0.0) == POSE_OUTSIDE
+    # Not finite: refused by the arena test alone (no comparison with NaN holds).
+    for x, y in ((math.nan, 0.0), (0.0, math.nan), (math.inf, 0.0), (0.0, -math.inf)):
+        assert ENV.check_pose(x, y) == POSE_OUTSIDE
 
 
 def test_without_an_arena_the_generous_bound_applies() -> None:

@@ -13,7 +13,7 @@ import pytest
 
 from leader.feasibility import Limits, kinematics, peaks
 from leader.formation_file import FormationError, build_plan, parse_formation
-from leader.navigate import moving_spacing
+from leader.shapes import moving_spacing
 from nav.map import ObstacleMap
 from swarm.config import ArenaSection, SafetySection, load_config
 from swarm.geometry import BURGER

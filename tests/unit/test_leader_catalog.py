@@ -10,12 +10,20 @@ import numpy as np
 import pytest
 
 from leader import shapes
-from leader.catalog import FormationError, builtin_names, resolve, shipped_names
+from leader.catalog import (
+    TURNING_HOLD_S,
+    TURNING_SPEED_CAP_MPS,
+    FormationError,
+    builtin_names,
+    resolve,
+    shipped_names,
+    turning_ring,
+)
 from leader.cli import describe
 from leader.feasibility import Limits, peaks
 from leader.motions import sample_array
 from leader.reference import Plan
-from swarm.config import default_config, parse_config
+from swarm.config import SafetySection, default_config, parse_config
 
 SHIPPED = [
     "f1-circle",
@@ -328,3 +336,66 @@ def test_the_built_in_ring_grows_with_the_swarm_and_assigns_slots(spec: str) -> 
     assert radius > 1.2 and any("radius" in n for n in big.notes)
     assert not shapes.too_close(big.min_separation_m)
     assert big.gather is not None and big.gather.assign
+
+
+def test_a_turning_ring_keeps_the_reports_ring_while_neighbours_can_follow_on_it() -> None:
+    safety = SafetySection()
+    report_rate = math.pi / 15  # pi/5 every 3 s
+    radius, rate = turning_ring(4, safety)
+    assert radius == 0.5 and rate == pytest.approx(report_rate)
+    previous = 0.5
+    for n in (8, 12, 16, 32):
+        radius, rate = turning_ring(n, safety)
+        speed = rate * radius
+        apart = 2 * radius * math.sin(math.pi / n)
+        need = shapes.moving_spacing(speed, safety) + shapes.SPACING_SLACK_M
+        assert apart == pytest.approx(need, abs=1e-6)  # the least ring that fits
+        assert speed <= TURNING_SPEED_CAP_MPS + 1e-12 and rate <= report_rate + 1e-12
+        assert radius > previous
+        previous = radius
+
+
+def test_a_built_in_turning_ring_too_big_for_the_report_gathers_holds_then_turns() -> None:
+    robots16 = [f"tb3_{i}" for i in range(1, 17)]
+    plan = resolve("rotating-circle", robots16)
+    radius, rate = turning_ring(16)
+    assert math.hypot(*plan.offsets["tb3_1"]) == pytest.approx(radius)
+    assert plan.gather is not None and plan.steady_after_s == TURNING_HOLD_S
+    still = sample_array(plan.reference, np.array([0.0, TURNING_HOLD_S - 0.1]))
+    np.testing.assert_array_equal(still.d1, 0.0)
+    cruising = plan.reference.sample(TURNING_HOLD_S + 60.0)
+    assert cruising.xi_rate[2] == pytest.approx(rate)
+    assert cruising.xi[:2] == pytest.approx((0.0, -0.5))  # about the report's centre
+    assert any("deg/s" in n for n in plan.notes)
+    # Its own graph: two neighbours on either side of the ring (the default ring has one).
+    assert plan.graph is not None and plan.graph["informed"] == ["tb3_1"]
+    edges = plan.graph["edges"]
+    assert isinstance(edges, list) and len(edges) == 32
+    assert {"tb3_16", "tb3_2"} <= {b for a, b in edges if a == "tb3_1"} | {
+        a for a, b in edges if b == "tb3_1"
+    }
+    assert resolve("rotating-circle", robots()).graph is None  # the report's, on the swarm's
+    # Step mode: the robots chase each step at top speed, so the ring is sized for that.
+    step = resolve("rotating-circle", robots16, "step")
+    step_radius, step_rate = turning_ring(16, step=True)
+    assert step_radius > radius
+    assert math.hypot(*step.offsets["tb3_1"]) == pytest.approx(step_radius)
+    late = step.reference.sample(TURNING_HOLD_S + 7.0)
+    assert late.xi[2] == pytest.approx(2 * 3.0 * step_rate) and late.xi_rate == (0.0,) * 4
+
+
+@pytest.mark.parametrize(("n", "k"), [(2, 1), (3, 1), (4, 1), (5, 2)])
+def test_a_small_ring_widened_by_a_gentle_filter_gets_the_lattice_it_has_room_for(
+    n: int, k: int
+) -> None:
+    # A filter this gentle (gamma 0.05) needs metres between followers: even 2 robots widen.
+    names = [f"tb3_{i}" for i in range(1, n + 1)]
+    plan = resolve("rotating-circle", names, safety=SafetySection(gamma=0.05))
+    assert math.hypot(*plan.offsets["tb3_1"]) > 0.5 and plan.graph is not None
+    assert f"k = {k}" in plan.notes[-1]
+    edges = plan.graph["edges"]
+    assert isinstance(edges, list)
+    linked = {names[0]}
+    for _ in names:  # everyone reachable from the informed robot
+        linked |= {b for a, b in edges if a in linked} | {a for a, b in edges if b in linked}
+    assert linked == set(names)

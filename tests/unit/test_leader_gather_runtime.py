@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -11,9 +12,10 @@ from leader.avoid import AvoidRule
 from leader.catalog import resolve
 from leader.pace import PaceRule
 from leader.runtime import LeaderRuntime
-from swarm.bus import MemoryBus
+from swarm.bus import Handler, MemoryBus
+from swarm.bus._memory import _Sub
 from swarm.geometry import formation_points
-from swarm.protocol import Formation, Keys, LeaderState, PoseFrame, decode, encode
+from swarm.protocol import Formation, Keys, LeaderState, PoseFrame, Status, decode, encode
 
 ROBOTS = ["tb3_1", "tb3_2", "tb3_3", "tb3_4"]
 KEYS = Keys("t")
@@ -200,5 +202,69 @@ def test_the_leader_reads_robot_positions_from_pose_frames() -> None:
         stop.set()
         await asyncio.wait_for(task, 3.0)
         await bus.close()
+
+    asyncio.run(main())
+
+
+class DrainedBus(MemoryBus):
+    """Records when the leader asks to read its inputs itself, and each time it does."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.events: list[str] = []
+
+    def deliver_on_demand(self) -> Callable[[], None]:
+        self.events.append("on demand")
+        return lambda: self.events.append("drain")
+
+    def subscribe(self, keyexpr: str, handler: Handler, latest: bool = False) -> _Sub:
+        self.events.append(f"subscribe {keyexpr}")
+        return super().subscribe(keyexpr, handler, latest)
+
+
+def test_the_leader_asks_to_read_its_inputs_before_subscribing_and_reads_them_every_tick() -> None:
+    async def main() -> None:
+        bus = DrainedBus()
+        rt = LeaderRuntime(
+            bus, KEYS, resolve("f4-rotating-circle", ROBOTS), ROBOTS, 50.0, wait_for_robots=False
+        )
+        stop = asyncio.Event()
+        task = asyncio.create_task(rt.run(stop))
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 5.0
+        while rt.ticker.stats.ticks < 3:
+            assert loop.time() < deadline, "the leader did not tick"
+            await asyncio.sleep(0.01)
+        stop.set()
+        await asyncio.wait_for(task, 5.0)
+        assert bus.events[:2] == ["on demand", f"subscribe {KEYS.poses('*')}"]
+        assert bus.events.count("drain") >= rt.ticker.stats.ticks >= 3
+
+    asyncio.run(main())
+
+
+class CountingBus(MemoryBus):
+    """A memory bus that counts like the Zenoh one (which alone skips or loses samples)."""
+
+    replaced = 5
+    overflowed = 2
+    handler_errors = 1
+
+
+def test_the_leaders_status_reports_what_the_bus_skipped_or_lost() -> None:
+    async def main() -> None:
+        bus = CountingBus()
+        statuses: list[Status] = []
+        bus.subscribe(KEYS.status("*"), lambda k, p: statuses.append(decode(p, Status)))
+        rt = LeaderRuntime(bus, KEYS, resolve("circle", ROBOTS), ROBOTS, 20.0)
+        rt.tick(0.0)
+        await asyncio.sleep(0)
+        assert statuses and statuses[0].role == "leader"
+        fields = statuses[0].fields
+        assert (fields["bus_replaced"], fields["bus_overflowed"], fields["bus_handler_errors"]) == (
+            5,
+            2,
+            1,
+        )
 
     asyncio.run(main())
