@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from leader.formation_file import MODES, FormationError, build_plan, load_format
 from leader.gather import GatherRule
 from leader.motions import Orbit, RampClock, Segment, StepClock, Still, UniformClock
 from leader.motions import Sequence as MotionSequence
-from leader.reference import Plan, Reference, Rotation, SegmentSpan, StaticPose
+from leader.reference import Plan, Rotation, SegmentSpan, StaticPose
 from swarm import graph as swarm_graph
 from swarm.config import ArenaSection, SafetySection
 from swarm.geometry import BURGER
@@ -107,54 +108,36 @@ def _builtin(spec: str, robots: Sequence[str], mode: str, safety: SafetySection 
         )
     # From random starts, robots take the nearest slots (no paths through the ring) and the
     # leader holds the reference until they are in them.
-    gather = GatherRule()
-    separation = shapes.min_separation(offsets)
-    if spec == "circle":
-        return Plan(
-            name="circle",
-            reference=StaticPose("circle", (0.0, 0.0, 0.0, 1.0)),
-            offsets=offsets,
-            mode=mode,
-            notes=notes,
-            gather=gather,
-            min_separation_m=separation,
-            safe_spacing_m=spacing,
-        )
-    if radius > BUILTIN_RADIUS_M:
-        return _wide_turning_ring(robots, offsets, mode, rate, notes, gather, separation, spacing)
-    # The report's formation four (pi/5 rad every 3 s about (0, -0.5)), for ever.
-    reference: Reference = Rotation("rotating-circle", _FOUR_CENTRE, _ROTATING_RATE)
-    if mode == "step":
-        path = Orbit(_FOUR_START, _FOUR_CENTRE, _ROTATING_RATE)
-        reference = MotionSequence(
-            "rotating-circle", (Segment("rotate", path, StepClock(math.inf, 3.0)),)
-        )
-        notes = (*notes, "rotating-circle: step mode, pi/5 every 3 s")
-    return Plan(
-        name="rotating-circle",
-        reference=reference,
+    plan = Plan(
+        name=spec,
+        reference=StaticPose("circle", (0.0, 0.0, 0.0, 1.0)),  # the circle's; turned below
         offsets=offsets,
         mode=mode,
         notes=notes,
-        gather=gather,
-        min_separation_m=separation,
+        gather=GatherRule(),
+        min_separation_m=shapes.min_separation(offsets),
         safe_spacing_m=spacing,
     )
+    if spec == "circle":
+        return plan
+    if radius > BUILTIN_RADIUS_M:
+        return _widened(plan, robots, rate)
+    # The report's formation four (pi/5 rad every 3 s about (0, -0.5)), for ever.
+    if mode == "step":
+        path = Orbit(_FOUR_START, _FOUR_CENTRE, _ROTATING_RATE)
+        steps = MotionSequence(
+            "rotating-circle", (Segment("rotate", path, StepClock(math.inf, 3.0)),)
+        )
+        return replace(
+            plan, reference=steps, notes=(*notes, "rotating-circle: step mode, pi/5 every 3 s")
+        )
+    return replace(plan, reference=Rotation("rotating-circle", _FOUR_CENTRE, _ROTATING_RATE))
 
 
-def _wide_turning_ring(
-    robots: Sequence[str],
-    offsets: shapes.Offsets,
-    mode: str,
-    rate: float,
-    notes: tuple[str, ...],
-    gather: GatherRule,
-    separation: float,
-    spacing: float,
-) -> Plan:
+def _widened(plan: Plan, robots: Sequence[str], rate: float) -> Plan:
     """A `rotating-circle` too large for the report's ring: it gathers, holds, then turns
-    (ramped up in continuous mode), as formation files do; its steady error counts from
-    the turn.
+    at `rate` (ramped up in continuous mode), as formation files do; its steady error
+    counts from the turn.
 
     It brings its graph, as a file's `[graph]` does: each robot talks to the two on either
     side of it on the ring, agent 1 informed. On the swarm's default ring (one each side)
@@ -164,32 +147,26 @@ def _wide_turning_ring(
     """
     k = min(RING_LATTICE_K, (len(robots) - 1) // 2) or 1  # as many as the ring has
     edges = swarm_graph.ring_lattice(len(robots), k)
-    graph = {"edges": [[robots[a], robots[b]] for a, b in edges], "informed": [robots[0]]}
-    notes = (*notes, f"rotating-circle: graph a ring lattice, k = {k}, agent 1 informed")
+    notes = (*plan.notes, f"rotating-circle: graph a ring lattice, k = {k}, agent 1 informed")
     path = Orbit(_FOUR_START, _FOUR_CENTRE, rate)
-    clock = StepClock(math.inf, 3.0) if mode == "step" else RampClock(math.inf, TURNING_RAMP_S)
+    step = plan.mode == "step"
+    clock = StepClock(math.inf, 3.0) if step else RampClock(math.inf, TURNING_RAMP_S)
     hold = Segment("hold", Still(_FOUR_START, TURNING_HOLD_S), UniformClock(TURNING_HOLD_S))
-    reference = MotionSequence("rotating-circle", (hold, Segment("rotate", path, clock)))
-    if mode == "step":
+    if step:
         notes = (
             *notes,
             f"rotating-circle: step mode, {math.degrees(3.0 * rate):.1f} deg every 3 s",
         )
-    return Plan(
-        name="rotating-circle",
-        reference=reference,
-        offsets=offsets,
-        graph=graph,
-        mode=mode,
+    return replace(
+        plan,
+        reference=MotionSequence("rotating-circle", (hold, Segment("rotate", path, clock))),
+        graph={"edges": [[robots[a], robots[b]] for a, b in edges], "informed": [robots[0]]},
         notes=notes,
-        gather=gather,
         steady_after_s=TURNING_HOLD_S,
         segments=(
             SegmentSpan("hold", 0.0, TURNING_HOLD_S),
             SegmentSpan("rotate", TURNING_HOLD_S, None),
         ),
-        min_separation_m=separation,
-        safe_spacing_m=spacing,
     )
 
 

@@ -14,9 +14,10 @@ loaded) and avoid where the others were rather than are. A drain handles what
 was queued when it began and yields, so a flood can never hold the loop.
 
 A bus that delivers on demand (a fixed-rate loop that reads its inputs once a tick: the
-agent, the simulated world) declares its later subscriptions with a Zenoh ring channel
-instead of a callback: the samples wait in Rust until the drain polls them, at most a ring's
-worth each (`POLLED_CAPACITY`), and a `latest` one then delivers the newest of each key.
+agent, the leader, the simulated world) declares its later subscriptions with a Zenoh ring
+channel instead of a callback: the samples wait in Rust until the drain polls them, at most
+a ring's worth each (`POLLED_CAPACITY`), and a `latest` one then delivers the newest of
+each key.
 That saves the thread switch and GIL hand-off of a callback per sample: about a fifth of
 the simulated world's CPU at 16 robots (docs/scaling.md).
 """

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import pytest
 
@@ -199,7 +200,7 @@ def test_subscriptions_declared_on_demand_are_polled_by_the_drain_alone(
 
         drains = 0
 
-        async def drain_until(cond) -> None:  # type: ignore[no-untyped-def]
+        async def drain_until(cond: Callable[[], bool]) -> None:
             nonlocal draining, drains
             deadline = asyncio.get_running_loop().time() + 10
             while True:
